@@ -1,0 +1,111 @@
+//! Command-line front end: argument parsing, file I/O and progress bars.
+//!
+//! Each subcommand lives in its own file and turns arguments into library
+//! calls. Nothing here computes anything the service would need too: that
+//! belongs in the library. Every failure is a [`CliError`], printed as one
+//! line naming the argument, with exit status 2.
+
+mod maps;
+
+use clap::{Parser, Subcommand};
+use std::path::Path;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "anistitch",
+    version,
+    about = "Plan embroidery that programs how fabric stretches"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Built-in example maps.
+    #[command(subcommand)]
+    Maps(maps::MapsCommand),
+}
+
+/// A failure to report: which argument, and what is wrong with it.
+#[derive(Debug)]
+pub struct CliError {
+    pub arg: String,
+    pub message: String,
+}
+
+impl CliError {
+    pub fn new(arg: impl Into<String>, message: impl std::fmt::Display) -> Self {
+        CliError {
+            arg: arg.into(),
+            message: message.to_string(),
+        }
+    }
+}
+
+pub type CliResult = Result<(), CliError>;
+
+pub fn run() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Maps(cmd) => maps::run(cmd),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}: {}", e.arg, e.message.replace('\n', " "));
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Largest input file read by the CLI.
+pub const MAX_INPUT_BYTES: u64 = 256 * 1024 * 1024;
+
+/// Read a whole input file, naming `arg` on failure.
+pub fn read_input(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| CliError::new(arg, format!("cannot read {}: {e}", path.display())))?;
+    if !meta.is_file() {
+        return Err(CliError::new(
+            arg,
+            format!("{} is not a file", path.display()),
+        ));
+    }
+    if meta.len() > MAX_INPUT_BYTES {
+        return Err(CliError::new(
+            arg,
+            format!(
+                "{} is {} bytes, more than the limit of {MAX_INPUT_BYTES}",
+                path.display(),
+                meta.len()
+            ),
+        ));
+    }
+    std::fs::read(path)
+        .map_err(|e| CliError::new(arg, format!("cannot read {}: {e}", path.display())))
+}
+
+/// Write an output file, naming `arg` on failure.
+pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
+    std::fs::write(path, bytes)
+        .map_err(|e| CliError::new(arg, format!("cannot write {}: {e}", path.display())))
+}
+
+/// A progress bar on stderr when it is a terminal, hidden otherwise.
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(len);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(what.to_string());
+    pb
+}
