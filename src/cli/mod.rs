@@ -5,6 +5,10 @@
 //! belongs in the library. Every failure is a [`CliError`], printed as one
 //! line naming the argument, with exit status 2.
 
+// Shared helpers (read_input, progress_bar) are used by the subcommands
+// that land with their stages.
+#![allow(dead_code)]
+
 mod maps;
 
 use clap::{Parser, Subcommand};

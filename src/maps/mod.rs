@@ -592,7 +592,7 @@ pub fn encode_direction(axis: Option<[f64; 2]>, omega: f64) -> [u8; 3] {
 
 fn double_angle_of(x: f64, y: f64) -> [f64; 2] {
     let m = (x * x + y * y).sqrt();
-    if !(m >= DirectionMap::ISOTROPIC_BELOW) {
+    if m.is_nan() || m < DirectionMap::ISOTROPIC_BELOW {
         return [0.0, 0.0];
     }
     let (c, s) = (x / m, y / m);
