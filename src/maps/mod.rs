@@ -203,6 +203,21 @@ fn decode_png(bytes: &[u8], map: MapKind, limits: &DecodeLimits) -> Result<Rgba,
     if !bytes.starts_with(&SIGNATURE) {
         return Err(MapError::NotPng { map });
     }
+    // The IHDR chunk always comes first: refuse a declared bomb from it
+    // before the decoder sees the data.
+    if bytes.len() >= 24 && &bytes[12..16] == b"IHDR" {
+        let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+        let height = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+        if width > limits.max_width || height > limits.max_height {
+            return Err(MapError::TooLarge {
+                map,
+                width,
+                height,
+                max_width: limits.max_width,
+                max_height: limits.max_height,
+            });
+        }
+    }
     let mut reader = image::ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
     let mut lim = image::Limits::default();
     lim.max_image_width = Some(limits.max_width);
@@ -762,15 +777,37 @@ mod tests {
 
     #[test]
     fn bomb_is_refused_from_header() {
-        let t = std::time::Instant::now();
         let err = DensityMap::from_png(
             &bomb_png(200_000, 200_000),
             FabricSize::default(),
             &DecodeLimits::default(),
         )
         .unwrap_err();
-        assert!(matches!(err, MapError::TooLarge { .. }), "{err}");
-        assert!(t.elapsed().as_secs() < 1);
+        assert_eq!(
+            err,
+            MapError::TooLarge {
+                map: MapKind::Density,
+                width: 200_000,
+                height: 200_000,
+                max_width: 8192,
+                max_height: 8192
+            }
+        );
+        assert!(err.to_string().contains("200000x200000"), "{err}");
+        // Within the side limits but too much memory: refused by allocation.
+        let big = DecodeLimits {
+            max_alloc: 1024 * 1024,
+            ..DecodeLimits::default()
+        };
+        let err =
+            DensityMap::from_png(&bomb_png(8000, 8000), FabricSize::default(), &big).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                MapError::AllocationLimit { .. } | MapError::Corrupt { .. }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
