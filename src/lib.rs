@@ -8,6 +8,7 @@
 //! The library is pure: it takes bytes and values, never reads files, never
 //! talks HTTP, and every random choice takes a seed.
 
+pub mod api;
 pub mod maps;
 pub mod needle;
 

@@ -10,6 +10,7 @@
 #![allow(dead_code)]
 
 mod maps;
+mod serve;
 
 use clap::{Parser, Subcommand};
 use std::path::Path;
@@ -31,6 +32,8 @@ enum Command {
     /// Built-in example maps.
     #[command(subcommand)]
     Maps(maps::MapsCommand),
+    /// Run the HTTP service (plans over REST, OpenAPI at /docs).
+    Serve(serve::ServeArgs),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -55,6 +58,7 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Maps(cmd) => maps::run(cmd),
+        Command::Serve(args) => serve::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

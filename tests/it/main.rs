@@ -1,5 +1,9 @@
 //! The one integration-test binary: CLI runs, oracle checks, and (later)
 //! the service, each in its own module, sharing the helpers in `support`.
 
+mod api_examples;
+mod api_openapi;
+mod api_ops;
+mod api_support;
 mod cli_maps;
 mod support;

@@ -1,0 +1,169 @@
+//! Service configuration: every limit and knob of the HTTP service, with the
+//! defaults README states. Built by `anistitch serve` from flags and
+//! environment, or directly by tests.
+//!
+//! Not a parser of flags or files (that is `cli::serve`): plain values.
+
+use crate::maps::DecodeLimits;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Where plans live and for how long.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Retention {
+    /// A plan and its artefacts are deleted this long after creation.
+    pub ttl: Duration,
+    /// When the stored plans exceed this many bytes, the oldest go first.
+    pub max_bytes: u64,
+    /// How often expired plans are swept.
+    pub sweep_every: Duration,
+}
+
+impl Default for Retention {
+    fn default() -> Self {
+        Retention {
+            ttl: Duration::from_secs(7 * 24 * 3600),
+            max_bytes: 1024 * 1024 * 1024,
+            sweep_every: Duration::from_secs(60),
+        }
+    }
+}
+
+/// Bounds on what one request may cost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceLimits {
+    /// Largest request body in bytes (multipart or JSON, all parts together).
+    pub max_body_bytes: usize,
+    /// PNG decoding bounds (bytes, width, height, decoder allocation).
+    pub decode: DecodeLimits,
+    /// Most sample points one plan may ask for.
+    pub max_points: usize,
+    /// CPU time one plan may take before it is cancelled (422).
+    pub plan_timeout: Duration,
+    /// CPU jobs (plans, renders) running at once.
+    pub cpu_slots: usize,
+    /// CPU jobs allowed to wait for a slot; beyond that, 503 + Retry-After.
+    pub cpu_queue: usize,
+    /// Seconds a client is told to wait when the CPU queue is full.
+    pub retry_after_s: u64,
+}
+
+impl Default for ServiceLimits {
+    fn default() -> Self {
+        let cores = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(2);
+        ServiceLimits {
+            max_body_bytes: 32 * 1024 * 1024,
+            decode: DecodeLimits {
+                max_bytes: 32 * 1024 * 1024,
+                max_width: 2048,
+                max_height: 2048,
+                max_alloc: 256 * 1024 * 1024,
+            },
+            max_points: 100_000,
+            plan_timeout: Duration::from_secs(30),
+            cpu_slots: cores,
+            cpu_queue: 32,
+            retry_after_s: 1,
+        }
+    }
+}
+
+/// Everything the service needs to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceConfig {
+    /// Address to listen on.
+    pub bind: SocketAddr,
+    /// Directory of the embedded SQLite store.
+    pub data_dir: PathBuf,
+    pub limits: ServiceLimits,
+    pub retention: Retention,
+    /// Origins allowed by CORS (`*` allows any); empty: no CORS headers.
+    pub cors_origins: Vec<String>,
+    /// Bearer tokens accepted on `/v1`; empty: no authentication.
+    pub api_keys: Vec<String>,
+    /// How long in-flight requests get to finish after SIGTERM.
+    pub shutdown_grace: Duration,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig {
+            bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            data_dir: PathBuf::from("anistitch-data"),
+            limits: ServiceLimits::default(),
+            retention: Retention::default(),
+            cors_origins: Vec::new(),
+            api_keys: Vec::new(),
+            shutdown_grace: Duration::from_secs(60),
+        }
+    }
+}
+
+/// A configuration value out of range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {value} is outside {range}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub value: String,
+    pub range: &'static str,
+}
+
+impl ServiceConfig {
+    /// Check every knob before anything starts.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let l = &self.limits;
+        let err = |field, value: String, range| {
+            Err(ConfigError {
+                field,
+                value,
+                range,
+            })
+        };
+        if l.max_body_bytes < 1024 {
+            return err("max_body_bytes", l.max_body_bytes.to_string(), ">= 1024");
+        }
+        if l.decode.max_width == 0 || l.decode.max_height == 0 {
+            return err("max_image_px", l.decode.max_width.to_string(), ">= 1");
+        }
+        if l.max_points == 0 {
+            return err("max_points", "0".into(), ">= 1");
+        }
+        if l.plan_timeout.is_zero() {
+            return err("plan_timeout", "0".into(), "> 0 s");
+        }
+        if l.cpu_slots == 0 || l.cpu_slots > 1024 {
+            return err("cpu_slots", l.cpu_slots.to_string(), "1..=1024");
+        }
+        if l.cpu_queue > 100_000 {
+            return err("cpu_queue", l.cpu_queue.to_string(), "0..=100000");
+        }
+        if self.retention.ttl.is_zero() {
+            return err("ttl", "0".into(), "> 0 s");
+        }
+        if self.retention.sweep_every.is_zero() {
+            return err("sweep_every", "0".into(), "> 0 s");
+        }
+        for k in &self.api_keys {
+            if k.len() < 16 || !k.bytes().all(|b| b.is_ascii_graphic()) {
+                return err(
+                    "api_keys",
+                    format!("a key of {} characters", k.len()),
+                    "keys of >= 16 visible ASCII characters",
+                );
+            }
+        }
+        for o in &self.cors_origins {
+            if o != "*" && axum::http::HeaderValue::from_str(o).is_err() {
+                return err(
+                    "cors_origin",
+                    o.clone(),
+                    "an origin such as https://example.com",
+                );
+            }
+        }
+        Ok(())
+    }
+}

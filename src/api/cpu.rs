@@ -1,0 +1,208 @@
+//! The bounded CPU pool: every plan or render runs here, on tokio's
+//! blocking threads, never on the async runtime.
+//!
+//! Admission is bounded twice: `slots` jobs run at once and at most `queue`
+//! wait; a job beyond that is refused at once (503 + Retry-After) rather
+//! than joining an unbounded queue. A job gets a cancellation flag that is
+//! raised when its deadline passes or the server stops; the permits are held
+//! until the work really ends, so abandoned work still counts against the
+//! slots. Not a scheduler: first come, first served.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Duration;
+use tokio::sync::Semaphore;
+
+/// Why a CPU job produced no value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CpuError {
+    #[error("all {slots} CPU slots and {queue} queue places are taken")]
+    Saturated { slots: usize, queue: usize },
+    #[error("the work exceeded its deadline of {deadline:?} and was cancelled")]
+    Deadline { deadline: Duration },
+    #[error("the server is shutting down")]
+    ShuttingDown,
+    #[error("the work panicked: {0}")]
+    Panicked(String),
+}
+
+/// Counters exported by `/metrics` and `/readyz`.
+#[derive(Debug, Default)]
+struct Gauges {
+    queued: AtomicUsize,
+    running: AtomicUsize,
+}
+
+/// The pool. Cheap to clone.
+#[derive(Clone)]
+pub struct CpuPool {
+    slots: usize,
+    queue: usize,
+    admit: Arc<Semaphore>,
+    run: Arc<Semaphore>,
+    gauges: Arc<Gauges>,
+    /// Raised on shutdown: new work is refused, running work finishes.
+    stopping: Arc<AtomicBool>,
+}
+
+impl CpuPool {
+    pub fn new(slots: usize, queue: usize) -> Self {
+        CpuPool {
+            slots,
+            queue,
+            admit: Arc::new(Semaphore::new(slots + queue)),
+            run: Arc::new(Semaphore::new(slots)),
+            gauges: Arc::default(),
+            stopping: Arc::default(),
+        }
+    }
+
+    pub fn slots(&self) -> usize {
+        self.slots
+    }
+    pub fn queue_capacity(&self) -> usize {
+        self.queue
+    }
+    /// Jobs admitted and waiting for a slot.
+    pub fn queued(&self) -> usize {
+        self.gauges.queued.load(Ordering::Relaxed)
+    }
+    /// Jobs running now.
+    pub fn running(&self) -> usize {
+        self.gauges.running.load(Ordering::Relaxed)
+    }
+    /// True when a new job would be refused.
+    pub fn saturated(&self) -> bool {
+        self.admit.available_permits() == 0
+    }
+
+    /// Stop admitting work (shutdown); running work finishes.
+    pub fn close(&self) {
+        self.stopping.store(true, Ordering::SeqCst);
+    }
+
+    /// Run `work` on the blocking pool under the limits. `work` receives the
+    /// cancellation flag and must poll it; after `deadline` the flag is
+    /// raised and the caller gets [`CpuError::Deadline`] at once.
+    pub async fn run<T, F>(&self, deadline: Duration, work: F) -> Result<T, CpuError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&AtomicBool) -> T + Send + 'static,
+    {
+        if self.stopping.load(Ordering::SeqCst) {
+            return Err(CpuError::ShuttingDown);
+        }
+        let admitted = self
+            .admit
+            .clone()
+            .try_acquire_owned()
+            .map_err(|_| CpuError::Saturated {
+                slots: self.slots,
+                queue: self.queue,
+            })?;
+        self.gauges.queued.fetch_add(1, Ordering::Relaxed);
+        let slot = self.run.clone().acquire_owned().await;
+        self.gauges.queued.fetch_sub(1, Ordering::Relaxed);
+        let slot = slot.map_err(|_| CpuError::ShuttingDown)?;
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
+        let gauges = self.gauges.clone();
+        gauges.running.fetch_add(1, Ordering::Relaxed);
+        let handle = tokio::task::spawn_blocking(move || {
+            // The permits live as long as the work, even when the caller
+            // has given up on it.
+            let _permits = (admitted, slot);
+            let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&flag)));
+            gauges.running.fetch_sub(1, Ordering::Relaxed);
+            out
+        });
+        tokio::select! {
+            joined = handle => match joined {
+                Ok(Ok(v)) => Ok(v),
+                Ok(Err(p)) => Err(CpuError::Panicked(panic_text(&p))),
+                Err(e) => Err(CpuError::Panicked(e.to_string())),
+            },
+            _ = tokio::time::sleep(deadline) => {
+                cancel.store(true, Ordering::SeqCst);
+                Err(CpuError::Deadline { deadline })
+            }
+        }
+    }
+}
+
+fn panic_text(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "(non-string panic)".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn refuses_beyond_slots_plus_queue() {
+        let pool = CpuPool::new(1, 1);
+        let gate = Arc::new(AtomicBool::new(false));
+        let mut running = Vec::new();
+        for _ in 0..2 {
+            let (p, g) = (pool.clone(), gate.clone());
+            running.push(tokio::spawn(async move {
+                p.run(Duration::from_secs(30), move |_| {
+                    while !g.load(Ordering::SeqCst) {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                    7
+                })
+                .await
+            }));
+        }
+        // Wait until one runs and one waits.
+        while pool.running() + pool.queued() < 2 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        assert!(pool.saturated());
+        let third = pool.run(Duration::from_secs(1), |_| 0).await;
+        assert_eq!(third, Err(CpuError::Saturated { slots: 1, queue: 1 }));
+        gate.store(true, Ordering::SeqCst);
+        for r in running {
+            assert_eq!(r.await.unwrap(), Ok(7));
+        }
+        assert!(!pool.saturated());
+    }
+
+    #[tokio::test]
+    async fn deadline_raises_the_flag_and_keeps_the_slot_until_work_ends() {
+        let pool = CpuPool::new(1, 0);
+        let seen = Arc::new(AtomicBool::new(false));
+        let s = seen.clone();
+        let r = pool
+            .run(Duration::from_millis(50), move |cancel| {
+                while !cancel.load(Ordering::SeqCst) {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                std::thread::sleep(Duration::from_millis(100));
+                s.store(true, Ordering::SeqCst);
+            })
+            .await;
+        assert!(matches!(r, Err(CpuError::Deadline { .. })));
+        // The abandoned work still holds the only slot.
+        assert!(pool.saturated());
+        while !seen.load(Ordering::SeqCst) {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        while pool.saturated() {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        assert_eq!(pool.run(Duration::from_secs(1), |_| 3).await, Ok(3));
+    }
+
+    #[tokio::test]
+    async fn panics_are_errors_not_crashes() {
+        let pool = CpuPool::new(1, 0);
+        let r: Result<(), _> = pool.run(Duration::from_secs(1), |_| panic!("boom")).await;
+        assert_eq!(r, Err(CpuError::Panicked("boom".into())));
+        assert_eq!(pool.run(Duration::from_secs(1), |_| 1).await, Ok(1));
+    }
+}

@@ -1,0 +1,63 @@
+//! Extractors whose rejections are problem+json with the offending field,
+//! instead of axum's plain-text defaults.
+//!
+//! Not validation of values: these only decode; handlers check ranges.
+
+use super::problem::ApiError;
+use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
+use axum::extract::{FromRequest, FromRequestParts};
+
+/// `axum::Json` with problem+json rejections.
+#[derive(FromRequest)]
+#[from_request(via(axum::Json), rejection(ApiError))]
+pub struct ApiJson<T>(pub T);
+
+/// `axum::extract::Path` with problem+json rejections.
+#[derive(FromRequestParts)]
+#[from_request(via(axum::extract::Path), rejection(ApiError))]
+pub struct ApiPath<T>(pub T);
+
+/// `axum::extract::Query` with problem+json rejections.
+#[derive(FromRequestParts)]
+#[from_request(via(axum::extract::Query), rejection(ApiError))]
+pub struct ApiQuery<T>(pub T);
+
+impl From<JsonRejection> for ApiError {
+    fn from(r: JsonRejection) -> Self {
+        match r {
+            JsonRejection::MissingJsonContentType(_) => ApiError::UnsupportedMediaType {
+                got: "(not application/json)".into(),
+                expected: "application/json",
+            },
+            JsonRejection::JsonDataError(e) => {
+                ApiError::invalid("invalid_json_value", "body", None, e.body_text())
+            }
+            JsonRejection::JsonSyntaxError(e) => {
+                ApiError::bad_request("malformed_json", Some("body"), e.body_text())
+            }
+            JsonRejection::BytesRejection(e) => {
+                if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
+                    ApiError::PayloadTooLarge {
+                        limit: None,
+                        detail: e.body_text(),
+                    }
+                } else {
+                    ApiError::bad_request("unreadable_body", Some("body"), e.body_text())
+                }
+            }
+            other => ApiError::bad_request("bad_json", Some("body"), other.body_text()),
+        }
+    }
+}
+
+impl From<PathRejection> for ApiError {
+    fn from(r: PathRejection) -> Self {
+        ApiError::bad_request("bad_path_parameter", Some("path"), r.body_text())
+    }
+}
+
+impl From<QueryRejection> for ApiError {
+    fn from(r: QueryRejection) -> Self {
+        ApiError::bad_request("bad_query_parameter", Some("query"), r.body_text())
+    }
+}

@@ -1,0 +1,264 @@
+//! Service operations: health, readiness, metrics, request ids, errors for
+//! unknown routes and methods, CORS, API keys, offline docs, and the real
+//! binary's start and graceful stop.
+
+use crate::api_support::{problem, spawn_app};
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_and_readiness() {
+    let app = spawn_app(|_| {}).await;
+    let r = app.client.get(app.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let v: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(v["status"], "ok");
+    let r = app.client.get(app.url("/readyz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    // Draining (shutdown started) makes the replica unready.
+    app.state
+        .draining
+        .0
+        .store(true, std::sync::atomic::Ordering::SeqCst);
+    let r = app.client.get(app.url("/readyz")).send().await.unwrap();
+    assert!(r.headers().contains_key("retry-after"));
+    let p = problem(r, 503).await;
+    assert_eq!(p["code"], "unavailable");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn request_ids_are_echoed_or_minted() {
+    let app = spawn_app(|_| {}).await;
+    let r = app
+        .client
+        .get(app.url("/healthz"))
+        .header("x-request-id", "abc-123")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["x-request-id"], "abc-123");
+    let r = app.client.get(app.url("/healthz")).send().await.unwrap();
+    let minted = r.headers()["x-request-id"].to_str().unwrap().to_string();
+    assert_eq!(uuid::Uuid::parse_str(&minted).unwrap().get_version_num(), 4);
+    // Errors carry it too.
+    let r = app.client.get(app.url("/nope")).send().await.unwrap();
+    assert!(r.headers().contains_key("x-request-id"));
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unknown_route_and_method_are_problems() {
+    let app = spawn_app(|_| {}).await;
+    let r = app
+        .client
+        .get(app.url("/no/such/route"))
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 404).await;
+    assert_eq!(p["code"], "not_found");
+    assert!(p["detail"].as_str().unwrap().contains("/no/such/route"));
+    let r = app.client.delete(app.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.headers()["allow"], "GET,HEAD");
+    let p = problem(r, 405).await;
+    assert!(p["detail"].as_str().unwrap().contains("DELETE"));
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_count_requests_by_route_and_status() {
+    let app = spawn_app(|_| {}).await;
+    for _ in 0..3 {
+        app.client.get(app.url("/healthz")).send().await.unwrap();
+    }
+    app.client
+        .get(app.url("/v1/examples/nope.png"))
+        .send()
+        .await
+        .unwrap();
+    let r = app.client.get(app.url("/metrics")).send().await.unwrap();
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/plain; version=0.0.4")
+    );
+    let text = r.text().await.unwrap();
+    assert!(
+        text.contains(
+            "anistitch_http_requests_total{route=\"/healthz\",method=\"GET\",status=\"200\"} 3\n"
+        ),
+        "{text}"
+    );
+    assert!(text.contains("anistitch_http_requests_total{route=\"/v1/examples/{file}\",method=\"GET\",status=\"404\"} 1\n"), "{text}");
+    assert!(text.contains("anistitch_http_request_duration_seconds_count{route=\"/healthz\"} 3\n"));
+    assert!(text.contains("# TYPE anistitch_cpu_queue_depth gauge\nanistitch_cpu_queue_depth 0\n"));
+    assert!(text.contains("anistitch_plans_total{outcome=\"created\"}"));
+    // Every sample line is `name{labels} value` with a numeric value.
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let value = line.rsplit(' ').next().unwrap();
+        assert!(value.parse::<f64>().is_ok(), "bad sample line: {line}");
+    }
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cors_allows_configured_origins_only() {
+    let app = spawn_app(|c| c.cors_origins = vec!["https://studio.example".into()]).await;
+    let pre = |origin: &'static str| {
+        app.client
+            .request(reqwest::Method::OPTIONS, app.url("/v1/examples"))
+            .header("origin", origin)
+            .header("access-control-request-method", "POST")
+            .send()
+    };
+    let r = pre("https://studio.example").await.unwrap();
+    assert_eq!(
+        r.headers()["access-control-allow-origin"],
+        "https://studio.example"
+    );
+    let r = pre("https://evil.example").await.unwrap();
+    assert!(!r.headers().contains_key("access-control-allow-origin"));
+    let r = app
+        .client
+        .get(app.url("/v1/examples"))
+        .header("origin", "https://studio.example")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        r.headers()["access-control-allow-origin"],
+        "https://studio.example"
+    );
+    let exposed = r.headers()["access-control-expose-headers"]
+        .to_str()
+        .unwrap()
+        .to_lowercase();
+    assert!(
+        exposed.contains("location") && exposed.contains("etag"),
+        "{exposed}"
+    );
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn api_keys_guard_v1_only() {
+    let key = "k-0123456789abcdef".to_string();
+    let app = spawn_app(|c| c.api_keys = vec![key.clone()]).await;
+    let r = app
+        .client
+        .get(app.url("/v1/examples"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        r.headers()["www-authenticate"],
+        "Bearer realm=\"anistitch\""
+    );
+    let p = problem(r, 401).await;
+    assert_eq!(p["code"], "unauthorized");
+    let r = app
+        .client
+        .get(app.url("/v1/examples"))
+        .bearer_auth("k-0123456789abcdeX")
+        .send()
+        .await
+        .unwrap();
+    problem(r, 401).await;
+    let r = app
+        .client
+        .get(app.url("/v1/examples"))
+        .bearer_auth(&key)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    for open in ["/healthz", "/readyz", "/metrics", "/openapi.json", "/docs/"] {
+        let r = app.client.get(app.url(open)).send().await.unwrap();
+        assert_eq!(r.status(), 200, "{open} must stay open");
+    }
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn docs_are_served_from_the_binary() {
+    let app = spawn_app(|_| {}).await;
+    let r = app.client.get(app.url("/docs/")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let html = r.text().await.unwrap();
+    assert!(html.contains("swagger-ui"), "{html}");
+    // The UI's script is embedded (vendored), not fetched from a CDN.
+    let r = app
+        .client
+        .get(app.url("/docs/swagger-ui-bundle.js"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(r.bytes().await.unwrap().len() > 100_000);
+    let r = app
+        .client
+        .get(app.url("/docs/swagger-initializer.js"))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.text().await.unwrap().contains("/openapi.json"));
+    app.stop().await;
+}
+
+/// The real binary: `serve --bind 127.0.0.1:0` prints its address, answers,
+/// and exits 0 on SIGTERM.
+#[test]
+fn binary_serves_and_stops_on_sigterm() {
+    let dir = crate::support::scratch();
+    let mut child = Command::new(crate::support::bin())
+        .args(["serve", "--bind", "127.0.0.1:0"])
+        .current_dir(dir.path())
+        .env_remove("ANISTITCH_DATA")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let base = line
+        .trim()
+        .strip_prefix("listening on ")
+        .expect(&line)
+        .to_string();
+    let out = Command::new("curl")
+        .args(["-s", "-f", &format!("{base}/healthz")])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"ok\""));
+    // The default data directory is ./anistitch-data under the working directory.
+    assert!(dir.path().join("anistitch-data/anistitch.sqlite").exists());
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0));
+}
+
+#[test]
+fn bad_serve_flags_exit_2() {
+    let dir = crate::support::scratch();
+    crate::support::cli_err(dir.path(), &["serve", "--max-points", "0"], "--max-points");
+    crate::support::cli_err(
+        dir.path(),
+        &["serve", "--plan-timeout-s", "NaN"],
+        "--plan-timeout-s",
+    );
+    crate::support::cli_err(
+        dir.path(),
+        &["serve", "--api-keys", "short"],
+        "ANISTITCH_API_KEYS",
+    );
+    crate::support::cli_err(dir.path(), &["serve", "--bind", "nowhere"], "--bind");
+}
