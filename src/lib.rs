@@ -9,6 +9,7 @@
 //! talks HTTP, and every random choice takes a seed.
 
 pub mod api;
+pub mod design;
 pub mod maps;
 pub mod needle;
 
