@@ -627,6 +627,12 @@ impl CmaState {
         self.eig_evals = Some(self.run_evaluations);
     }
 
+    /// Recompute the eigendecomposition of C now (after C was set from
+    /// outside, e.g. to replay another implementation's state).
+    pub fn refresh_eigen(&mut self) {
+        self.update_eigen(true);
+    }
+
     /// C^{-1/2} v with the current eigendecomposition.
     fn invsqrt_times(&self, v: &[f64]) -> Vec<f64> {
         let n = self.params.dim;

@@ -6,4 +6,5 @@ mod api_openapi;
 mod api_ops;
 mod api_support;
 mod cli_maps;
+mod design_cma;
 mod support;
