@@ -30,7 +30,11 @@ pub enum BoundsError {
     #[error(
         "bounds: coordinate {index} has lower bound {lower} not strictly below upper bound {upper}"
     )]
-    Empty { index: usize, lower: f64, upper: f64 },
+    Empty {
+        index: usize,
+        lower: f64,
+        upper: f64,
+    },
     #[error("bounds: coordinate {index} has a non-finite bound {value}")]
     NotFinite { index: usize, value: f64 },
 }
@@ -231,7 +235,10 @@ mod tests {
     #[test]
     fn bad_bounds_are_refused() {
         let b = BoxBounds::uniform(2, 1.0, 1.0);
-        assert!(matches!(b.validate(2), Err(BoundsError::Empty { index: 0, .. })));
+        assert!(matches!(
+            b.validate(2),
+            Err(BoundsError::Empty { index: 0, .. })
+        ));
         assert!(matches!(
             BoxBounds::uniform(2, 0.0, 1.0).validate(3),
             Err(BoundsError::Length { .. })

@@ -16,7 +16,7 @@
 //! simulations. It does not evaluate anything itself except in
 //! [`minimize`], a convenience driver for plain functions.
 
-use super::bounds::{BoxBounds, BoundsError};
+use super::bounds::{BoundsError, BoxBounds};
 use super::eigen::symmetric_eigen;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -107,7 +107,11 @@ impl CmaParams {
             .map(|i| ((lam + 1.0) / 2.0).ln() - (i as f64).ln())
             .collect();
         let pos_sum: f64 = raw.iter().filter(|w| **w > 0.0).sum();
-        let pos: Vec<f64> = raw.iter().filter(|w| **w > 0.0).map(|w| w / pos_sum).collect();
+        let pos: Vec<f64> = raw
+            .iter()
+            .filter(|w| **w > 0.0)
+            .map(|w| w / pos_sum)
+            .collect();
         let mueff = mueff_of(&pos);
         let neg: Vec<f64> = raw.iter().filter(|w| **w < 0.0).copied().collect();
         let mueff_minus = if neg.is_empty() { 0.0 } else { mueff_of(&neg) };
@@ -115,8 +119,8 @@ impl CmaParams {
         let cc = (4.0 + mueff / n) / (n + 4.0 + 2.0 * mueff / n);
         let cs = ((mueff + 2.0) / (n + mueff + 3.0)).min(0.5);
         let mut c1 = (lam / 6.0).min(1.0) * 2.0 / ((n + 1.3).powi(2) + mueff);
-        let mut cmu = (1.0 - c1)
-            .min(2.0 * (0.25 + mueff + 1.0 / mueff - 2.0) / ((n + 2.0).powi(2) + mueff));
+        let mut cmu =
+            (1.0 - c1).min(2.0 * (0.25 + mueff + 1.0 / mueff - 2.0) / ((n + 2.0).powi(2) + mueff));
         if separable {
             // Ros & Hansen (2008): diagonal learning is (n + 2)/3 times faster.
             let f = (n + 2.0) / 3.0;
@@ -675,7 +679,9 @@ impl CmaState {
         let sqrt_d: Vec<f64> = self.eig_values.iter().map(|v| v.sqrt()).collect();
         let mut out = Vec::with_capacity(self.params.lambda);
         for _ in 0..self.params.lambda {
-            let z: Vec<f64> = (0..n).map(|_| rng.sample::<f64, _>(StandardNormal)).collect();
+            let z: Vec<f64> = (0..n)
+                .map(|_| rng.sample::<f64, _>(StandardNormal))
+                .collect();
             let x = if self.params.separable {
                 (0..n)
                     .map(|i| self.mean[i] + self.sigma * sqrt_d[i] * z[i])
@@ -885,7 +891,10 @@ impl CmaState {
         } else {
             (0..n).map(|i| self.cov[i * n + i]).collect()
         };
-        let sd: Vec<f64> = diag.iter().map(|c| self.sigma * c.max(0.0).sqrt()).collect();
+        let sd: Vec<f64> = diag
+            .iter()
+            .map(|c| self.sigma * c.max(0.0).sqrt())
+            .collect();
         if sd.iter().all(|s| *s < t.tolx) && self.pc.iter().all(|p| (self.sigma * p).abs() < t.tolx)
         {
             return Some(StopReason::Tolx);
@@ -949,12 +958,7 @@ impl CmaState {
         if t.tolupsigma > 1.0 && self.sigma / self.config.sigma0 / dmax > t.tolupsigma {
             return Some(StopReason::Tolupsigma);
         }
-        if self
-            .mean
-            .iter()
-            .zip(&sd)
-            .any(|(m, s)| *m == *m + 0.2 * s)
-        {
+        if self.mean.iter().zip(&sd).any(|(m, s)| *m == *m + 0.2 * s) {
             return Some(StopReason::Noeffectcoord);
         }
         if !self.params.separable {
@@ -991,7 +995,8 @@ impl CmaState {
             .config
             .population
             .unwrap_or_else(|| CmaParams::default_population(self.params.dim));
-        let lambda = ((base as f64) * self.config.incpopsize.powi(self.run as i32)).round() as usize;
+        let lambda =
+            ((base as f64) * self.config.incpopsize.powi(self.run as i32)).round() as usize;
         let lambda = lambda.clamp(2, MAX_POPULATION);
         self.params = CmaParams::pycma(self.params.dim, lambda, self.params.separable);
         self.reset_distribution();
@@ -1035,7 +1040,11 @@ pub struct MinimizeOutcome {
 /// in parallel. `f` sees phenotypes. The cancellation flag is checked
 /// before every evaluation; on cancel the state is the one after the last
 /// complete generation.
-pub fn minimize<F>(config: &CmaConfig, f: F, cancel: &AtomicBool) -> Result<MinimizeOutcome, CmaError>
+pub fn minimize<F>(
+    config: &CmaConfig,
+    f: F,
+    cancel: &AtomicBool,
+) -> Result<MinimizeOutcome, CmaError>
 where
     F: Fn(&[f64]) -> f64 + Sync,
 {
@@ -1082,10 +1091,18 @@ mod tests {
     fn pycma_constants_match_the_printed_values() {
         // pycma 4.6.0 `es.sp` / `es.adapt_sigma` (notes §4.1).
         for (n, lam, mueff, cs, ds, cc, c1, cmu) in [
-            (10, 10, 3.1673, 0.31961, 1.31961, 0.29499, 0.015284, 0.023552),
-            (20, 12, 3.7295, 0.21435, 1.21435, 0.17177, 0.004372, 0.009217),
-            (40, 15, 4.5409, 0.13758, 1.13758, 0.09301, 0.001169, 0.003405),
-            (64, 16, 4.8409, 0.09522, 1.09522, 0.05980, 0.000469, 0.001512),
+            (
+                10, 10, 3.1673, 0.31961, 1.31961, 0.29499, 0.015284, 0.023552,
+            ),
+            (
+                20, 12, 3.7295, 0.21435, 1.21435, 0.17177, 0.004372, 0.009217,
+            ),
+            (
+                40, 15, 4.5409, 0.13758, 1.13758, 0.09301, 0.001169, 0.003405,
+            ),
+            (
+                64, 16, 4.8409, 0.09522, 1.09522, 0.05980, 0.000469, 0.001512,
+            ),
         ] {
             assert_eq!(CmaParams::default_population(n), lam);
             let p = CmaParams::pycma(n, lam, false);

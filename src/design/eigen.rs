@@ -45,7 +45,8 @@ pub fn symmetric_eigen(a: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
                 let app = m[p * n + p];
                 let aqq = m[q * n + q];
                 // Skip rotations that cannot change the diagonal in f64.
-                if apq.abs() < 1e-300 || (apq.abs() * 1e18 < app.abs() && apq.abs() * 1e18 < aqq.abs())
+                if apq.abs() < 1e-300
+                    || (apq.abs() * 1e18 < app.abs() && apq.abs() * 1e18 < aqq.abs())
                 {
                     m[p * n + q] = 0.0;
                     m[q * n + p] = 0.0;

@@ -47,7 +47,10 @@ fn one_tell_replays_purecma_to_1e_10() {
             ("chiN", ours.chi_n),
         ] {
             let want = p[name].as_f64().unwrap();
-            assert!((v - want).abs() <= 1e-14 * want.abs(), "{name}: {v} vs {want}");
+            assert!(
+                (v - want).abs() <= 1e-14 * want.abs(),
+                "{name}: {v} vs {want}"
+            );
         }
         assert!(rel_err(&ours.weights, &vec_f(&p["weights"])) < 1e-14);
         let states = case["states"].as_array().unwrap();
@@ -66,7 +69,7 @@ fn one_tell_replays_purecma_to_1e_10() {
                 .as_array()
                 .unwrap()
                 .iter()
-                .flat_map(|r| vec_f(r))
+                .flat_map(vec_f)
                 .collect();
             s.ps = vec_f(&before["ps"]);
             s.pc = vec_f(&before["pc"]);
@@ -75,19 +78,14 @@ fn one_tell_replays_purecma_to_1e_10() {
             s.total_evaluations = ce;
             s.generation = ce / lam as u64;
             s.refresh_eigen();
-            let xs: Vec<Vec<f64>> = case["X"][g]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(vec_f)
-                .collect();
+            let xs: Vec<Vec<f64>> = case["X"][g].as_array().unwrap().iter().map(vec_f).collect();
             let f = vec_f(&case["f"][g]);
             s.tell(&xs, &f).unwrap();
             let cov_want: Vec<f64> = after["C"]
                 .as_array()
                 .unwrap()
                 .iter()
-                .flat_map(|r| vec_f(r))
+                .flat_map(vec_f)
                 .collect();
             let name = case["name"].as_str().unwrap();
             for (what, got, want) in [
@@ -95,10 +93,17 @@ fn one_tell_replays_purecma_to_1e_10() {
                 ("C", s.cov.clone(), cov_want),
                 ("p_sigma", s.ps.clone(), vec_f(&after["ps"])),
                 ("p_c", s.pc.clone(), vec_f(&after["pc"])),
-                ("sigma", vec![s.sigma], vec![after["sigma"].as_f64().unwrap()]),
+                (
+                    "sigma",
+                    vec![s.sigma],
+                    vec![after["sigma"].as_f64().unwrap()],
+                ),
             ] {
                 let e = rel_err(&got, &want);
-                assert!(e < 1e-10, "{name} generation {g}: {what} relative error {e:e}");
+                assert!(
+                    e < 1e-10,
+                    "{name} generation {g}: {what} relative error {e:e}"
+                );
             }
             checked += 1;
         }
@@ -142,7 +147,8 @@ fn rosenbrock(x: &[f64]) -> f64 {
 #[test]
 fn median_evaluations_within_25_percent_of_pycma() {
     // pycma 4.6.0 medians (evals_best, f ≤ 1e-8), notes §4.2.
-    let cases: [(&str, fn(&[f64]) -> f64, usize, f64, f64, f64); 6] = [
+    type Case = (&'static str, fn(&[f64]) -> f64, usize, f64, f64, f64);
+    let cases: [Case; 6] = [
         ("sphere", sphere, 10, 1.0, 1.0, 1358.0),
         ("sphere", sphere, 20, 1.0, 1.0, 2554.0),
         ("ellipsoid", ellipsoid, 10, 1.0, 1.0, 4070.0),
@@ -155,7 +161,11 @@ fn median_evaluations_within_25_percent_of_pycma() {
         let mut hits: Vec<u64> = (1..=11)
             .filter_map(|seed| evals_to_target(f, n, x0, s0, seed))
             .collect();
-        assert!(hits.len() >= 8, "{name} n={n}: only {}/11 runs reached 1e-8", hits.len());
+        assert!(
+            hits.len() >= 8,
+            "{name} n={n}: only {}/11 runs reached 1e-8",
+            hits.len()
+        );
         hits.sort();
         let med = hits[hits.len() / 2] as f64;
         report.push(format!("{name} n={n}: median {med} vs pycma {pycma}"));
@@ -169,7 +179,13 @@ fn median_evaluations_within_25_percent_of_pycma() {
 
 #[test]
 fn bound_transform_matches_pycma() {
-    let bounds = [(-1.0, 2.0), (0.0, 1.0), (1.0, 11.0), (-30.0, -29.5), (-3.0, 3.0)];
+    let bounds = [
+        (-1.0, 2.0),
+        (0.0, 1.0),
+        (1.0, 11.0),
+        (-30.0, -29.5),
+        (-3.0, 3.0),
+    ];
     let ys: Vec<f64> = (-60..=60).map(|k| k as f64 * 0.37 + 0.013).collect();
     let script = r#"
 import sys, json
@@ -181,8 +197,9 @@ for lb, ub in b:
     out.append([float(t([y])[0]) for y in ys])
 print(json.dumps(out))
 "#;
-    let b_json = serde_json::to_string(&bounds.iter().map(|(l, u)| vec![*l, *u]).collect::<Vec<_>>())
-        .unwrap();
+    let b_json =
+        serde_json::to_string(&bounds.iter().map(|(l, u)| vec![*l, *u]).collect::<Vec<_>>())
+            .unwrap();
     let y_json = serde_json::to_string(&ys).unwrap();
     let out = run_python(script, &[&b_json, &y_json]);
     let want: Vec<Vec<f64>> = serde_json::from_str(out.trim()).unwrap();
