@@ -1,18 +1,29 @@
 //! Inverse design: from a wanted behaviour of the embroidered cloth to the
 //! density and direction maps that produce it (thesis §3.2.2–3.2.5).
 //!
-//! The optimizers live here — CMA-ES ([`cmaes`], with pycma's bound
-//! transformation in [`bounds`]) — together with the map space they search.
+//! The pieces: the map space of DCT weights ([`dct`]), CMA-ES ([`cmaes`],
+//! with pycma's bound transformation in [`bounds`]), projected L-BFGS for
+//! adjoint gradients ([`lbfgs`]) and the loop that drives either over a
+//! [`Problem`] with progress, checkpoints and cancellation ([`optimize`]).
 //! This module does not simulate cloth, plan stitches or read files: it
 //! calls `sim` and the planning pipeline, and the CLI and the job runner
 //! decide where results go.
 
 pub mod bounds;
 pub mod cmaes;
+pub mod dct;
 mod eigen;
+pub mod lbfgs;
+pub mod optimize;
 
 pub use bounds::{BoundsError, BoxBounds};
 pub use cmaes::{
     Best, CmaConfig, CmaError, CmaParams, CmaState, CovarianceModel, MinimizeOutcome, StepRule,
     StopReason, Termination, minimize,
+};
+pub use dct::{Channel, DesignMaps, MapSpace, MapSpaceError};
+pub use lbfgs::{LbfgsConfig, LbfgsState, LbfgsStop};
+pub use optimize::{
+    Checkpoint, GenerationRecord, Hooks, Method, OptimizeConfig, OptimizeError, OptimizeOutcome,
+    Problem, Progress, optimize,
 };

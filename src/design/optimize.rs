@@ -1,0 +1,567 @@
+//! The optimization loop of inverse design: CMA-ES (populations evaluated
+//! in parallel with rayon) or adjoint-gradient L-BFGS over any [`Problem`],
+//! with a progress callback, a checkpoint callback after every generation,
+//! a cancellation flag checked between evaluations, and exact resume from
+//! a [`Checkpoint`].
+//!
+//! This module does not know what is being optimized (maps, cloth): that is
+//! the [`Problem`]'s business; and it does not write files: checkpoints and
+//! histories are values handed to callbacks.
+
+use super::BoxBounds;
+use super::cmaes::{CmaConfig, CmaError, CmaState, CovarianceModel, Termination};
+use super::lbfgs::{LbfgsConfig, LbfgsState, LbfgsStop};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Something to minimise over a weight vector.
+pub trait Problem: Sync {
+    fn dim(&self) -> usize;
+    /// Where a run starts.
+    fn initial(&self) -> Vec<f64>;
+    /// The objective; +∞ (never NaN) when the evaluation failed.
+    fn value(&self, w: &[f64]) -> f64;
+    /// Value and gradient; None when the evaluation failed or the problem
+    /// has no gradient.
+    fn value_and_gradient(&self, w: &[f64]) -> Option<(f64, Vec<f64>)>;
+}
+
+/// Which optimizer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    #[default]
+    Cmaes,
+    /// Projected L-BFGS on adjoint gradients.
+    Adjoint,
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cmaes" => Ok(Method::Cmaes),
+            "adjoint" => Ok(Method::Adjoint),
+            _ => Err(format!("unknown method `{s}`; expected cmaes or adjoint")),
+        }
+    }
+}
+
+/// Largest number of generations (iterations) of one run.
+pub const MAX_GENERATIONS: u32 = 100_000;
+
+/// Settings of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OptimizeConfig {
+    pub method: Method,
+    /// CMA-ES generations (over restarts) or L-BFGS iterations, in total:
+    /// a resumed run continues up to this count.
+    pub generations: u32,
+    /// λ; None: 4 + ⌊3 ln n⌋.
+    pub population: Option<usize>,
+    pub seed: u64,
+    /// CMA-ES initial step size in weight units.
+    pub sigma0: f64,
+    /// Every weight is kept in [−bound, bound] (pycma's bound transform
+    /// for CMA-ES, projection for L-BFGS).
+    pub bound: f64,
+    /// IPOP restarts of CMA-ES.
+    pub restarts: u32,
+    pub lbfgs: LbfgsConfig,
+    /// Stop CMA-ES when the best objective is at most this.
+    pub target: Option<f64>,
+}
+
+impl Default for OptimizeConfig {
+    fn default() -> Self {
+        OptimizeConfig {
+            method: Method::Cmaes,
+            generations: 50,
+            population: None,
+            seed: 1,
+            sigma0: 0.15,
+            bound: 1.0,
+            restarts: 0,
+            lbfgs: LbfgsConfig::default(),
+            target: None,
+        }
+    }
+}
+
+/// Why a run cannot start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptimizeError {
+    #[error("generations: {value} is outside 1..={MAX_GENERATIONS}")]
+    Generations { value: u32 },
+    #[error("sigma0: {value} must be finite and > 0")]
+    Sigma0 { value: f64 },
+    #[error("bound: {value} must be finite and > 0")]
+    Bound { value: f64 },
+    #[error("lbfgs.memory: {value} is outside 1..=100")]
+    Memory { value: usize },
+    #[error("resume: the checkpoint is for {found:?}, this run uses {wanted:?}")]
+    ResumeMethod { found: Method, wanted: Method },
+    #[error("resume: the checkpoint has dimension {found}, the problem has {wanted}")]
+    ResumeDimension { found: usize, wanted: usize },
+    #[error(transparent)]
+    Cma(#[from] CmaError),
+}
+
+impl OptimizeConfig {
+    pub fn validate(&self) -> Result<(), OptimizeError> {
+        if !(1..=MAX_GENERATIONS).contains(&self.generations) {
+            return Err(OptimizeError::Generations {
+                value: self.generations,
+            });
+        }
+        if !(self.sigma0.is_finite() && self.sigma0 > 0.0) {
+            return Err(OptimizeError::Sigma0 { value: self.sigma0 });
+        }
+        if !(self.bound.is_finite() && self.bound > 0.0) {
+            return Err(OptimizeError::Bound { value: self.bound });
+        }
+        if !(1..=100).contains(&self.lbfgs.memory) {
+            return Err(OptimizeError::Memory {
+                value: self.lbfgs.memory,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What the progress callback sees after each generation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Progress {
+    pub generation: u64,
+    /// Objective evaluations (simulations) so far.
+    pub evaluations: u64,
+    /// Best objective so far.
+    pub best: f64,
+    /// Median of this generation (L-BFGS: the current value).
+    pub median: f64,
+    /// CMA-ES σ (L-BFGS: the last step's max-norm).
+    pub sigma: f64,
+    /// Seconds since this call started (not part of any result).
+    pub elapsed_s: f64,
+}
+
+/// One line of `history.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GenerationRecord {
+    pub generation: u64,
+    pub evaluations: u64,
+    pub best: f64,
+    pub median: f64,
+    pub sigma: f64,
+}
+
+/// Everything needed to resume a run exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub method: Method,
+    pub cma: Option<CmaState>,
+    pub lbfgs: Option<LbfgsState>,
+    pub history: Vec<GenerationRecord>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimizeOutcome {
+    pub best_weights: Vec<f64>,
+    pub best_value: f64,
+    /// Objective evaluations (simulations).
+    pub evaluations: u64,
+    pub history: Vec<GenerationRecord>,
+    pub checkpoint: Checkpoint,
+    pub cancelled: bool,
+    /// Why the optimizer stopped before `generations`, if it did.
+    pub stop: Option<String>,
+}
+
+/// The callbacks of a run (either may be absent).
+#[derive(Default)]
+pub struct Hooks<'a> {
+    pub progress: Option<&'a mut dyn FnMut(&Progress)>,
+    /// Called after every generation with the state to resume from.
+    pub checkpoint: Option<&'a mut dyn FnMut(&Checkpoint)>,
+}
+
+impl Hooks<'_> {
+    /// No callbacks.
+    pub fn none() -> Hooks<'static> {
+        Hooks::default()
+    }
+
+    fn report(&mut self, p: &Progress) {
+        if let Some(f) = self.progress.as_mut() {
+            f(p);
+        }
+    }
+
+    fn save(&mut self, c: &Checkpoint) {
+        if let Some(f) = self.checkpoint.as_mut() {
+            f(c);
+        }
+    }
+}
+
+fn f64_or_inf(v: f64) -> f64 {
+    if v.is_nan() { f64::INFINITY } else { v }
+}
+
+/// Minimise `problem` with the method of `config`, starting fresh or from
+/// `resume`.
+pub fn optimize<P: Problem>(
+    config: &OptimizeConfig,
+    problem: &P,
+    hooks: &mut Hooks,
+    cancel: &AtomicBool,
+    resume: Option<Checkpoint>,
+) -> Result<OptimizeOutcome, OptimizeError> {
+    config.validate()?;
+    if let Some(c) = &resume
+        && c.method != config.method
+    {
+        return Err(OptimizeError::ResumeMethod {
+            found: c.method,
+            wanted: config.method,
+        });
+    }
+    match config.method {
+        Method::Cmaes => run_cmaes(config, problem, hooks, cancel, resume),
+        Method::Adjoint => run_adjoint(config, problem, hooks, cancel, resume),
+    }
+}
+
+fn run_cmaes<P: Problem>(
+    config: &OptimizeConfig,
+    problem: &P,
+    hooks: &mut Hooks,
+    cancel: &AtomicBool,
+    resume: Option<Checkpoint>,
+) -> Result<OptimizeOutcome, OptimizeError> {
+    let start = Instant::now();
+    let n = problem.dim();
+    let (mut state, mut history) = match resume.and_then(|c| c.cma.map(|s| (s, c.history))) {
+        Some((s, h)) => {
+            s.validate()?;
+            if s.dim() != n {
+                return Err(OptimizeError::ResumeDimension {
+                    found: s.dim(),
+                    wanted: n,
+                });
+            }
+            (s, h)
+        }
+        None => {
+            let cfg = CmaConfig {
+                x0: problem.initial(),
+                sigma0: config.sigma0,
+                population: config.population,
+                bounds: Some(BoxBounds::uniform(n, -config.bound, config.bound)),
+                covariance: CovarianceModel::Auto,
+                seed: config.seed,
+                termination: Termination {
+                    ftarget: config.target,
+                    ..Termination::default()
+                },
+                restarts: config.restarts,
+                incpopsize: 2.0,
+            };
+            (CmaState::new(&cfg)?, Vec::new())
+        }
+    };
+    let mut cancelled = false;
+    let mut stop = None;
+    while state.total_generations < config.generations as u64 {
+        if state.stop().is_some() && !state.restart() {
+            stop = state.stop().map(|r| r.to_string());
+            break;
+        }
+        let before = state.clone();
+        let xs = state.ask();
+        let fs: Vec<Option<f64>> = xs
+            .par_iter()
+            .map(|x| {
+                if cancel.load(Ordering::Relaxed) {
+                    None
+                } else {
+                    Some(f64_or_inf(problem.value(&state.phenotype(x))))
+                }
+            })
+            .collect();
+        if fs.iter().any(Option::is_none) {
+            state = before;
+            cancelled = true;
+            break;
+        }
+        let fs: Vec<f64> = fs.into_iter().flatten().collect();
+        state.tell(&xs, &fs)?;
+        let rec = GenerationRecord {
+            generation: state.total_generations,
+            evaluations: state.total_evaluations,
+            best: state.best.as_ref().map_or(f64::INFINITY, |b| b.f),
+            median: state.last_median().unwrap_or(f64::INFINITY),
+            sigma: state.sigma,
+        };
+        hooks.report(&Progress {
+            generation: rec.generation,
+            evaluations: rec.evaluations,
+            best: rec.best,
+            median: rec.median,
+            sigma: rec.sigma,
+            elapsed_s: start.elapsed().as_secs_f64(),
+        });
+        history.push(rec);
+        hooks.save(&Checkpoint {
+            method: Method::Cmaes,
+            cma: Some(state.clone()),
+            lbfgs: None,
+            history: history.clone(),
+        });
+    }
+    let (best_weights, best_value) = match &state.best {
+        Some(b) => (b.x.clone(), b.f),
+        None => (state.favorite(), f64::INFINITY),
+    };
+    Ok(OptimizeOutcome {
+        best_weights,
+        best_value,
+        evaluations: state.total_evaluations,
+        history: history.clone(),
+        checkpoint: Checkpoint {
+            method: Method::Cmaes,
+            cma: Some(state),
+            lbfgs: None,
+            history,
+        },
+        cancelled,
+        stop,
+    })
+}
+
+fn run_adjoint<P: Problem>(
+    config: &OptimizeConfig,
+    problem: &P,
+    hooks: &mut Hooks,
+    cancel: &AtomicBool,
+    resume: Option<Checkpoint>,
+) -> Result<OptimizeOutcome, OptimizeError> {
+    let start = Instant::now();
+    let n = problem.dim();
+    let (mut state, mut history) = match resume.and_then(|c| c.lbfgs.map(|s| (s, c.history))) {
+        Some((s, h)) => {
+            if s.x.len() != n || s.lower.len() != n || s.upper.len() != n || s.g.len() != n {
+                return Err(OptimizeError::ResumeDimension {
+                    found: s.x.len(),
+                    wanted: n,
+                });
+            }
+            (s, h)
+        }
+        None => (
+            LbfgsState::new(
+                problem.initial(),
+                vec![-config.bound; n],
+                vec![config.bound; n],
+                config.lbfgs.clone(),
+            ),
+            Vec::new(),
+        ),
+    };
+    let fg = |w: &[f64]| problem.value_and_gradient(w);
+    let mut cancelled = false;
+    while state.iteration < config.generations as u64 && state.stop.is_none() {
+        let before_iter = state.iteration;
+        let more = state.step(&fg, cancel);
+        if !more && state.stop.is_none() {
+            cancelled = cancel.load(Ordering::Relaxed);
+            break;
+        }
+        if state.iteration == before_iter {
+            break;
+        }
+        let f = state.f.unwrap_or(f64::INFINITY);
+        let rec = GenerationRecord {
+            generation: state.iteration,
+            evaluations: state.evaluations,
+            best: f,
+            median: f,
+            sigma: state.last_step,
+        };
+        hooks.report(&Progress {
+            generation: rec.generation,
+            evaluations: rec.evaluations,
+            best: rec.best,
+            median: rec.median,
+            sigma: rec.sigma,
+            elapsed_s: start.elapsed().as_secs_f64(),
+        });
+        history.push(rec);
+        hooks.save(&Checkpoint {
+            method: Method::Adjoint,
+            cma: None,
+            lbfgs: Some(state.clone()),
+            history: history.clone(),
+        });
+    }
+    let stop = state.stop.map(|s| {
+        match s {
+            LbfgsStop::Gradient => "gradient",
+            LbfgsStop::NoProgress => "no_progress",
+            LbfgsStop::LineSearch => "line_search",
+            LbfgsStop::Failed => "failed",
+        }
+        .to_string()
+    });
+    Ok(OptimizeOutcome {
+        best_weights: state.x.clone(),
+        best_value: state.f.unwrap_or(f64::INFINITY),
+        evaluations: state.evaluations,
+        history: history.clone(),
+        checkpoint: Checkpoint {
+            method: Method::Adjoint,
+            cma: None,
+            lbfgs: Some(state),
+            history,
+        },
+        cancelled,
+        stop,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::AtomicUsize;
+
+    /// A shifted ellipsoid with its minimum inside the box.
+    struct Quad {
+        n: usize,
+        calls: AtomicUsize,
+    }
+    impl Problem for Quad {
+        fn dim(&self) -> usize {
+            self.n
+        }
+        fn initial(&self) -> Vec<f64> {
+            vec![0.0; self.n]
+        }
+        fn value(&self, w: &[f64]) -> f64 {
+            self.calls.fetch_add(1, Ordering::SeqCst);
+            w.iter()
+                .enumerate()
+                .map(|(i, v)| (i + 1) as f64 * (v - 0.3).powi(2))
+                .sum()
+        }
+        fn value_and_gradient(&self, w: &[f64]) -> Option<(f64, Vec<f64>)> {
+            Some((
+                self.value(w),
+                w.iter()
+                    .enumerate()
+                    .map(|(i, v)| 2.0 * (i + 1) as f64 * (v - 0.3))
+                    .collect(),
+            ))
+        }
+    }
+
+    #[test]
+    fn cmaes_reports_every_generation_and_resumes_exactly() {
+        let p = Quad {
+            n: 6,
+            calls: AtomicUsize::new(0),
+        };
+        let cfg = OptimizeConfig {
+            generations: 40,
+            ..OptimizeConfig::default()
+        };
+        let mut seen = Vec::new();
+        let mut last_ck = None;
+        let full = {
+            let mut prog = |p: &Progress| seen.push(p.generation);
+            let mut ck = |c: &Checkpoint| {
+                if c.history.len() == 15 {
+                    last_ck = Some(serde_json::to_string(c).unwrap());
+                }
+            };
+            let mut hooks = Hooks {
+                progress: Some(&mut prog),
+                checkpoint: Some(&mut ck),
+            };
+            optimize(&cfg, &p, &mut hooks, &AtomicBool::new(false), None).unwrap()
+        };
+        assert_eq!(seen, (1..=40).collect::<Vec<u64>>());
+        assert!(full.best_value < 1e-3);
+        let resume: Checkpoint = serde_json::from_str(&last_ck.unwrap()).unwrap();
+        let resumed = optimize(
+            &cfg,
+            &p,
+            &mut Hooks::none(),
+            &AtomicBool::new(false),
+            Some(resume),
+        )
+        .unwrap();
+        assert_eq!(resumed.checkpoint, full.checkpoint);
+        assert_eq!(resumed.best_weights, full.best_weights);
+    }
+
+    #[test]
+    fn adjoint_converges_and_resumes() {
+        let p = Quad {
+            n: 5,
+            calls: AtomicUsize::new(0),
+        };
+        let cfg = OptimizeConfig {
+            method: Method::Adjoint,
+            generations: 60,
+            ..OptimizeConfig::default()
+        };
+        let out = optimize(&cfg, &p, &mut Hooks::none(), &AtomicBool::new(false), None).unwrap();
+        assert!(out.best_value < 1e-14, "{}", out.best_value);
+        for v in &out.best_weights {
+            assert!((v - 0.3).abs() < 1e-7);
+        }
+    }
+
+    #[test]
+    fn cancel_stops_between_evaluations() {
+        let p = Quad {
+            n: 4,
+            calls: AtomicUsize::new(0),
+        };
+        let cancel = AtomicBool::new(false);
+        let cfg = OptimizeConfig {
+            generations: 1000,
+            ..OptimizeConfig::default()
+        };
+        let mut prog = |pr: &Progress| {
+            if pr.generation == 3 {
+                cancel.store(true, Ordering::SeqCst);
+            }
+        };
+        let mut hooks = Hooks {
+            progress: Some(&mut prog),
+            checkpoint: None,
+        };
+        let out = optimize(&cfg, &p, &mut hooks, &cancel, None).unwrap();
+        assert!(out.cancelled);
+        assert_eq!(out.history.len(), 3);
+    }
+
+    #[test]
+    fn bad_settings_name_the_field() {
+        let p = Quad {
+            n: 2,
+            calls: AtomicUsize::new(0),
+        };
+        let cfg = OptimizeConfig {
+            generations: 0,
+            ..OptimizeConfig::default()
+        };
+        let e = optimize(&cfg, &p, &mut Hooks::none(), &AtomicBool::new(false), None).unwrap_err();
+        assert!(e.to_string().starts_with("generations"));
+    }
+}
