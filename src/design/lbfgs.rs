@@ -137,11 +137,11 @@ impl LbfgsState {
                 *v *= gamma;
             }
         }
-        for k in 0..m {
+        for (k, a) in alpha.iter().enumerate() {
             let rho = 1.0 / dot(&self.y_hist[k], &self.s_hist[k]);
             let beta = rho * dot(&self.y_hist[k], &q);
             for (qi, si) in q.iter_mut().zip(&self.s_hist[k]) {
-                *qi += (alpha[k] - beta) * si;
+                *qi += (a - beta) * si;
             }
         }
         q.iter().map(|v| -v).collect()
@@ -179,9 +179,9 @@ impl LbfgsState {
         let free = |s: &Self, i: usize, di: f64| {
             !((s.x[i] <= s.lower[i] && di < 0.0) || (s.x[i] >= s.upper[i] && di > 0.0))
         };
-        for i in 0..d.len() {
-            if !free(self, i, d[i]) {
-                d[i] = 0.0;
+        for (i, di) in d.iter_mut().enumerate() {
+            if !free(self, i, *di) {
+                *di = 0.0;
             }
         }
         let mut gd: f64 = d.iter().zip(&self.g).map(|(a, b)| a * b).sum();
@@ -190,9 +190,9 @@ impl LbfgsState {
             self.s_hist.clear();
             self.y_hist.clear();
             d = self.g.iter().map(|v| -v).collect();
-            for i in 0..d.len() {
-                if !free(self, i, d[i]) {
-                    d[i] = 0.0;
+            for (i, di) in d.iter_mut().enumerate() {
+                if !free(self, i, *di) {
+                    *di = 0.0;
                 }
             }
             let dn = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
