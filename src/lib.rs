@@ -12,6 +12,10 @@ pub mod api;
 pub mod design;
 pub mod maps;
 pub mod needle;
+pub mod sampling;
 
 pub use maps::{DecodeLimits, DensityMap, Direction, DirectionMap, FabricSize, MapError, MapKind};
 pub use needle::{MachineLimits, NeedleEvent, NeedleKind};
+pub use sampling::{
+    SampleConfig, SampleError, SampleOutput, SampleProgress, SamplingMethod, sample,
+};

@@ -1,0 +1,167 @@
+//! Adaptive jittered stratified sampling (thesis §3.1.1, eq. 3.1–3.3).
+//!
+//! The fabric is divided into a grid of near-square cells. For a cell of
+//! mean density p (eq. 3.1: p = (255 − a)/255 is exactly the map's ρ), the
+//! cell is split into s × s strata with s = k·⌊g·√p⌋ (eq. 3.2–3.3: sub-grid
+//! size g, inflation k) and one uniformly jittered point is drawn in each
+//! stratum, so the cell holds exactly s² points. The thesis' example: g = 10,
+//! a black cell keeps 10 × 10 = 100 points, a gray one (p ≈ ½) 7 × 7 = 49.
+//!
+//! To land on N points the cell grid (and g, unless the caller pins it) is
+//! searched: g is tried in order of distance from the thesis' 10, and for
+//! each g the column and row counts around the estimate √(N / (g²·mean p))
+//! (cells up to ~15 % off square); the first g whose best grid is within
+//! 1 % of N wins.
+//!
+//! Because of the floor in eq. 3.2 the density response is quantised: a
+//! cell needs p ≥ 1/g² to receive any point at all.
+//!
+//! Not a blue-noise sampler: points in neighbouring strata can nearly touch
+//! (the thesis' "clusters"); `cvt` relaxes them.
+
+use super::grid::Grid;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// The cell grid and parameters a stratified sample used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct StratifiedLayout {
+    /// Cells across and down.
+    pub columns: usize,
+    pub rows: usize,
+    /// g of eq. 3.2.
+    pub subgrid: u32,
+    /// k of eq. 3.3.
+    pub inflation: u32,
+}
+
+impl StratifiedLayout {
+    /// s = k·⌊g√p⌋ strata per side for a cell of mean density p (eq. 3.3).
+    pub fn strata_per_side(&self, p: f64) -> usize {
+        // The cell mean comes out of prefix-sum differences, a few ulps off:
+        // g√p = 9.999999999 for a black cell must still floor to 10.
+        let gs = self.subgrid as f64 * p.max(0.0).sqrt();
+        self.inflation as usize * (gs + 1e-9 * (1.0 + gs)).floor() as usize
+    }
+}
+
+/// Mean ρ of every cell of a columns × rows grid, row-major.
+fn cell_means(grid: &Grid, columns: usize, rows: usize) -> Vec<f64> {
+    let (cw, ch) = (grid.width_mm / columns as f64, grid.height_mm / rows as f64);
+    let mut out = Vec::with_capacity(columns * rows);
+    for j in 0..rows {
+        for i in 0..columns {
+            let (x0, y0) = (i as f64 * cw, j as f64 * ch);
+            out.push(grid.rect_mean(x0, y0, x0 + cw, y0 + ch));
+        }
+    }
+    out
+}
+
+fn total(layout: &StratifiedLayout, means: &[f64]) -> usize {
+    means
+        .iter()
+        .map(|&p| layout.strata_per_side(p).pow(2))
+        .sum()
+}
+
+/// Choose the layout whose total is nearest `n` (first g within 1 %).
+/// Returns the layout and its point count.
+pub fn choose_layout(
+    grid: &Grid,
+    n: usize,
+    subgrid: Option<u32>,
+    inflation: u32,
+) -> (StratifiedLayout, usize) {
+    const MAX_CELLS_PER_SIDE: usize = 2048;
+    let mean = (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12);
+    let aspect = grid.width_mm / grid.height_mm;
+    let gs: Vec<u32> = match subgrid {
+        Some(g) => vec![g],
+        None => {
+            // 10, 9, 11, 8, 12, ... 1, then 20..=64 upwards.
+            let mut v = vec![10u32];
+            for d in 1..10 {
+                v.push(10 - d);
+                v.push(10 + d);
+            }
+            v.extend(20..=64);
+            v
+        }
+    };
+    let tol = n as f64 / 100.0;
+    let mut best: Option<(f64, StratifiedLayout, usize)> = None;
+    for g in gs {
+        let per_cell = (inflation as f64 * g as f64).powi(2) * mean;
+        let cells = n as f64 / per_cell;
+        let cx_est = (cells * aspect).sqrt();
+        let lo = ((cx_est * 0.8).floor() as usize).max(1);
+        let hi = ((cx_est * 1.25).ceil() as usize + 1).clamp(lo, MAX_CELLS_PER_SIDE);
+        let mut best_g: Option<(f64, StratifiedLayout, usize)> = None;
+        for columns in lo..=hi {
+            // Cells may be up to ~15 % off square: many more totals to
+            // choose from than square cells alone.
+            let r_est = columns as f64 / aspect;
+            let r_lo = ((r_est * 0.87).floor() as usize).max(1);
+            let r_hi = ((r_est * 1.15).ceil() as usize).clamp(r_lo, MAX_CELLS_PER_SIDE);
+            for rows in r_lo..=r_hi {
+                let layout = StratifiedLayout {
+                    columns,
+                    rows,
+                    subgrid: g,
+                    inflation,
+                };
+                let t = total(&layout, &cell_means(grid, columns, rows));
+                let err = (t as f64 - n as f64).abs();
+                if best_g.as_ref().is_none_or(|b| err < b.0) {
+                    best_g = Some((err, layout, t));
+                }
+            }
+        }
+        if let Some(b) = best_g {
+            let within = b.0 <= tol;
+            if best.as_ref().is_none_or(|o| b.0 < o.0) {
+                best = Some(b);
+            }
+            if within {
+                break;
+            }
+        }
+    }
+    let (_, layout, t) = best.expect("at least one subgrid is tried");
+    (layout, t)
+}
+
+/// Draw the jittered points of `layout`.
+pub fn sample(grid: &Grid, layout: &StratifiedLayout, rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+    let means = cell_means(grid, layout.columns, layout.rows);
+    let (cw, ch) = (
+        grid.width_mm / layout.columns as f64,
+        grid.height_mm / layout.rows as f64,
+    );
+    let mut pts = Vec::with_capacity(total(layout, &means));
+    for (k, &p) in means.iter().enumerate() {
+        let s = layout.strata_per_side(p);
+        let (x0, y0) = (
+            (k % layout.columns) as f64 * cw,
+            (k / layout.columns) as f64 * ch,
+        );
+        for a in 0..s {
+            for b in 0..s {
+                let u = open01(rng);
+                let v = open01(rng);
+                pts.push([
+                    x0 + (b as f64 + u) * cw / s as f64,
+                    y0 + (a as f64 + v) * ch / s as f64,
+                ]);
+            }
+        }
+    }
+    pts
+}
+
+/// Uniform in the open interval (0, 1), so jittered points never sit on a
+/// stratum's (or the fabric's) edge.
+pub fn open01(rng: &mut ChaCha8Rng) -> f64 {
+    (rng.random::<u32>() as f64 + 0.5) / 4_294_967_296.0
+}

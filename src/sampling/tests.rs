@@ -1,0 +1,406 @@
+//! Quality and contract tests of the samplers against independent
+//! expectations: analytic optima, eq. 3.2 evaluated by hand, density
+//! integrals computed here from the map's own pixels.
+
+use super::*;
+use crate::maps::{DecodeLimits, FabricSize, examples};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+fn example(name: &str, px: u32, fabric: FabricSize) -> DensityMap {
+    DensityMap::from_png(
+        &examples::png(name, px).unwrap(),
+        fabric,
+        &DecodeLimits::default(),
+    )
+    .unwrap()
+}
+
+fn run(map: &DensityMap, cfg: &SampleConfig) -> SampleOutput {
+    sample(map, cfg, &|_| {}, &AtomicBool::new(false)).unwrap()
+}
+
+fn cfg(method: SamplingMethod, points: usize) -> SampleConfig {
+    SampleConfig {
+        method,
+        points,
+        ..SampleConfig::default()
+    }
+}
+
+/// Per-cell point counts and per-cell ρ-integrals (from the pixels, each
+/// pixel's mass split by area) on a c × c grid.
+fn counts_and_masses(map: &DensityMap, pts: &[[f64; 2]], c: usize) -> (Vec<f64>, Vec<f64>) {
+    let fab = map.fabric();
+    let mut counts = vec![0.0; c * c];
+    for p in pts {
+        let i = ((p[0] / fab.width_mm * c as f64) as usize).min(c - 1);
+        let j = ((p[1] / fab.height_mm * c as f64) as usize).min(c - 1);
+        counts[j * c + i] += 1.0;
+    }
+    let (w, h) = (map.width() as usize, map.height() as usize);
+    assert!(w % c == 0 && h % c == 0, "test maps align with the cells");
+    let mut mass = vec![0.0; c * c];
+    for j in 0..h {
+        for i in 0..w {
+            mass[(j * c / h) * c + i * c / w] += map.pixel(i as u32, j as u32);
+        }
+    }
+    (counts, mass)
+}
+
+fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+#[test]
+fn cvt_on_a_flat_map_is_near_hexagonal() {
+    // Hexagonal optimum 0.0802, uniform random 0.159 (notes §1.5 / §2).
+    let flat = example("flat", 100, FabricSize::default());
+    for capacity in [false, true] {
+        let o = run(
+            &flat,
+            &SampleConfig {
+                capacity,
+                ..cfg(SamplingMethod::Cvt, 2000)
+            },
+        );
+        assert_eq!(o.points.len(), 2000);
+        let g = o.normalized_energy.unwrap();
+        // Independent normaliser: E·N / (2 (∫√ρ)²) with ∫√ρ = √0.5·10⁴
+        // (the flat example is gray 128: ρ = 127/255).
+        let rho: f64 = 127.0 / 255.0;
+        let by_hand = o.energy.unwrap() * 2000.0 / (2.0 * (rho.sqrt() * 1e4).powi(2));
+        assert!((by_hand - g).abs() < 1e-6 * g, "{by_hand} vs {g}");
+        assert!(g <= 0.085 && g > 0.0795, "capacity={capacity}: {g}");
+    }
+}
+
+#[test]
+fn cvt_counts_follow_density_on_the_gradient() {
+    let grad = example("gradient", 100, FabricSize::default());
+    let o = run(&grad, &cfg(SamplingMethod::Cvt, 10_000));
+    assert_eq!(o.points.len(), 10_000);
+    let (c, m) = counts_and_masses(&grad, &o.points, 10);
+    let r = pearson(&c, &m);
+    assert!(r >= 0.9, "Pearson r = {r}");
+    // Points ∝ ρ: the fitted exponent is ≈ 1 (an optimal quantiser would
+    // give ½, notes §1.5).
+    let g = o.density_exponent.unwrap();
+    assert!((0.9..=1.1).contains(&g), "exponent {g}");
+}
+
+#[test]
+fn capacity_constraint_raises_the_exponent_on_a_ramp() {
+    // The ramp of notes §1.5 (ρ = 0.1 → 1.0); Lloyd keeps its initial
+    // allocation, LBG pulls each cell's mass to M/N.
+    let grad = example("gradient", 100, FabricSize::default());
+    let mut exps = Vec::new();
+    for capacity in [false, true] {
+        let o = run(
+            &grad,
+            &SampleConfig {
+                capacity,
+                max_iterations: 60,
+                ..cfg(SamplingMethod::Cvt, 4000)
+            },
+        );
+        exps.push(o.density_exponent.unwrap());
+        // Independent check of the fit: last / first column band ratio.
+        let (c, _) = counts_and_masses(&grad, &o.points, 10);
+        let first: f64 = (0..10).map(|j| c[j * 10]).sum();
+        let last: f64 = (0..10).map(|j| c[j * 10 + 9]).sum();
+        let rho_first: f64 = 0.1 + 0.9 * 0.05;
+        let rho_last = 0.1 + 0.9 * 0.95;
+        let two_band = (last / first).ln() / (rho_last / rho_first).ln();
+        assert!(
+            (two_band - exps.last().unwrap()).abs() < 0.15,
+            "fit {} vs two-band {two_band}",
+            exps.last().unwrap()
+        );
+    }
+    assert!(exps[1] > 0.9 && exps[1] < 1.1, "{exps:?}");
+    assert!(exps[0] > 0.8, "{exps:?}");
+}
+
+#[test]
+fn lloyd_energy_never_increases() {
+    let map = example("circles", 80, FabricSize::new(120.0, 80.0).unwrap());
+    for over_relaxation in [1.0, 1.8] {
+        let o = run(
+            &map,
+            &SampleConfig {
+                capacity: false,
+                over_relaxation,
+                tolerance: 0.0,
+                shift_tolerance: 0.0,
+                max_iterations: 30,
+                ..cfg(SamplingMethod::Cvt, 1500)
+            },
+        );
+        assert!(o.energy_history.len() > 10);
+        for w in o.energy_history.windows(2) {
+            assert!(w[1] <= w[0], "energy rose: {} -> {}", w[0], w[1]);
+        }
+        // The reported energy is the energy of the returned points.
+        let e = energy(&map, &o.points).unwrap();
+        assert!((e - o.energy.unwrap()).abs() <= 1e-9 * e);
+    }
+}
+
+#[test]
+fn stratified_counts_follow_eq_3_2_exactly() {
+    // 100×100 px in 10×10 blocks of distinct gray levels: cell (i, j) has
+    // intensity a = 25·((i + 3j) % 11) − 5 ... kept in 0..=255.
+    let level = |i: usize, j: usize| ((i * 7 + j * 13) % 11) as f64 * 25.0;
+    let px: Vec<f64> = (0..100 * 100)
+        .map(|k| {
+            let (x, y) = (k % 100, k / 100);
+            let a = level(x / 10, y / 10);
+            (255.0 - a) / 255.0 // eq. 3.1
+        })
+        .collect();
+    let map = DensityMap::from_values(100, 100, px, FabricSize::default()).unwrap();
+    let grid = Grid::new(&map, 1);
+    for (g, k) in [(10u32, 1u32), (7, 2)] {
+        let layout = StratifiedLayout {
+            columns: 10,
+            rows: 10,
+            subgrid: g,
+            inflation: k,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let pts = stratified::sample(&grid, &layout, &mut rng);
+        let mut counts = [[0usize; 10]; 10];
+        for p in &pts {
+            counts[(p[1] / 10.0) as usize][(p[0] / 10.0) as usize] += 1;
+        }
+        for (j, row) in counts.iter().enumerate() {
+            for (i, &c) in row.iter().enumerate() {
+                let p = (255.0 - level(i, j)) / 255.0;
+                let s = k as usize * (g as f64 * p.sqrt()).floor() as usize;
+                assert_eq!(c, s * s, "cell ({i}, {j}), p = {p}, g = {g}, k = {k}");
+            }
+        }
+    }
+    // The thesis' own numbers: g = 10, black → 100 points, gray 128 → 49.
+    let l = StratifiedLayout {
+        columns: 1,
+        rows: 1,
+        subgrid: 10,
+        inflation: 1,
+    };
+    assert_eq!(l.strata_per_side(1.0).pow(2), 100);
+    assert_eq!(l.strata_per_side(127.0 / 255.0).pow(2), 49);
+}
+
+#[test]
+fn stratified_points_are_jittered_one_per_stratum() {
+    let flat = DensityMap::uniform(1.0, FabricSize::new(30.0, 30.0).unwrap()).unwrap();
+    let grid = Grid::new(&flat, 1);
+    let layout = StratifiedLayout {
+        columns: 3,
+        rows: 3,
+        subgrid: 4,
+        inflation: 1,
+    };
+    let pts = stratified::sample(&grid, &layout, &mut ChaCha8Rng::seed_from_u64(1));
+    // 12 × 12 strata of 2.5 mm: each holds exactly one point, off-centre.
+    let mut seen = [[0u8; 12]; 12];
+    for p in &pts {
+        seen[(p[1] / 2.5) as usize][(p[0] / 2.5) as usize] += 1;
+    }
+    assert!(seen.iter().flatten().all(|&c| c == 1));
+    let off_centre = pts
+        .iter()
+        .filter(|p| ((p[0] / 2.5).fract() - 0.5).abs() > 0.01)
+        .count();
+    assert!(off_centre > 100);
+}
+
+#[test]
+fn dithered_dot_fraction_matches_mean_density() {
+    for name in ["gradient", "circles", "flat"] {
+        let map = example(name, 120, FabricSize::default());
+        for serpentine in [false, true] {
+            let dots = dither::floyd_steinberg(map.values(), 120, 120, serpentine);
+            let frac = dots.iter().filter(|&&d| d).count() as f64 / dots.len() as f64;
+            let mean = map.values().iter().sum::<f64>() / dots.len() as f64;
+            assert!(
+                (frac - mean).abs() <= 0.01 * mean,
+                "{name} serpentine={serpentine}: {frac} vs {mean}"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_method_returns_n_points_strictly_inside() {
+    let fab = FabricSize::new(140.0, 90.0).unwrap();
+    let maps = [example("gradient", 64, fab), example("circles", 90, fab)];
+    for map in &maps {
+        for method in [
+            SamplingMethod::Dither,
+            SamplingMethod::Stratified,
+            SamplingMethod::Cvt,
+        ] {
+            for n in [500, 3000] {
+                let o = run(
+                    map,
+                    &SampleConfig {
+                        max_iterations: 20,
+                        ..cfg(method, n)
+                    },
+                );
+                let got = o.points.len() as f64;
+                assert!(
+                    (got - n as f64).abs() <= 0.01 * n as f64,
+                    "{method} n={n}: got {got}"
+                );
+                assert!(
+                    o.points.iter().all(|p| fab.contains_strictly(p[0], p[1])),
+                    "{method}: a point outside"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn dither_points_sit_at_lattice_centres() {
+    let map = example("circles", 100, FabricSize::default());
+    let o = run(&map, &cfg(SamplingMethod::Dither, 2000));
+    let l = o.dither.unwrap();
+    let (pw, ph) = (100.0 / l.columns as f64, 100.0 / l.rows as f64);
+    for p in &o.points {
+        assert!(((p[0] / pw).fract() - 0.5).abs() < 1e-9);
+        assert!(((p[1] / ph).fract() - 0.5).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn same_seed_same_points_other_seed_other_points() {
+    let map = example("circles", 60, FabricSize::default());
+    for method in [SamplingMethod::Stratified, SamplingMethod::Cvt] {
+        let a = run(&map, &cfg(method, 1200));
+        let b = run(&map, &cfg(method, 1200));
+        assert_eq!(a.points, b.points, "{method}");
+        let c = run(
+            &map,
+            &SampleConfig {
+                seed: 99,
+                ..cfg(method, 1200)
+            },
+        );
+        assert_ne!(a.points, c.points, "{method}");
+    }
+    // Dithering has no random choice: the seed does not matter.
+    let a = run(&map, &cfg(SamplingMethod::Dither, 1200));
+    let c = run(
+        &map,
+        &SampleConfig {
+            seed: 99,
+            ..cfg(SamplingMethod::Dither, 1200)
+        },
+    );
+    assert_eq!(a.points, c.points);
+}
+
+#[test]
+fn progress_is_reported_and_cancel_stops() {
+    use std::sync::Mutex;
+    let map = example("gradient", 50, FabricSize::default());
+    let seen = Mutex::new(Vec::new());
+    let o = sample(
+        &map,
+        &SampleConfig {
+            capacity: false,
+            ..cfg(SamplingMethod::Cvt, 800)
+        },
+        &|p| seen.lock().unwrap().push(p),
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    let seen = seen.into_inner().unwrap();
+    assert_eq!(seen.len(), o.energy_history.len() - 1);
+    assert_eq!(seen.last().unwrap().iteration, o.iterations);
+    let cancel = AtomicBool::new(false);
+    let err = sample(
+        &map,
+        &cfg(SamplingMethod::Cvt, 800),
+        &|p| {
+            if p.iteration >= 2 {
+                cancel.store(true, Ordering::Relaxed)
+            }
+        },
+        &cancel,
+    )
+    .unwrap_err();
+    assert_eq!(err, SampleError::Cancelled);
+}
+
+#[test]
+fn bad_requests_are_typed_errors() {
+    let map = example("flat", 20, FabricSize::default());
+    let err = |c: SampleConfig| sample(&map, &c, &|_| {}, &AtomicBool::new(false)).unwrap_err();
+    assert!(matches!(
+        err(cfg(SamplingMethod::Cvt, 0)),
+        SampleError::Points { requested: 0, .. }
+    ));
+    assert!(matches!(
+        err(cfg(SamplingMethod::Dither, MAX_POINTS + 1)),
+        SampleError::Points { .. }
+    ));
+    let e = err(SampleConfig {
+        over_relaxation: 2.5,
+        ..SampleConfig::default()
+    });
+    assert!(e.to_string().contains("over_relaxation"), "{e}");
+    let e = err(SampleConfig {
+        tolerance: f64::NAN,
+        ..SampleConfig::default()
+    });
+    assert!(e.to_string().contains("tolerance"), "{e}");
+    let e = err(SampleConfig {
+        supersampling: 0,
+        ..SampleConfig::default()
+    });
+    assert!(e.to_string().contains("supersampling"), "{e}");
+    let white = DensityMap::uniform(0.0, FabricSize::default()).unwrap();
+    assert_eq!(
+        sample(
+            &white,
+            &SampleConfig::default(),
+            &|_| {},
+            &AtomicBool::new(false)
+        ),
+        Err(SampleError::EmptyDensity)
+    );
+    // A lattice of far too many pixels: tiny density, many points.
+    let faint = DensityMap::uniform(1e-6, FabricSize::default()).unwrap();
+    assert!(matches!(
+        sample(
+            &faint,
+            &cfg(SamplingMethod::Dither, 100_000),
+            &|_| {},
+            &AtomicBool::new(false)
+        ),
+        Err(SampleError::DitherLattice { .. })
+    ));
+}
+
+#[test]
+fn config_round_trips_through_json_with_defaults() {
+    let c: SampleConfig = serde_json::from_str(r#"{"method":"stratified","points":500}"#).unwrap();
+    assert_eq!(c.method, SamplingMethod::Stratified);
+    assert_eq!(c.points, 500);
+    assert_eq!(c.max_iterations, SampleConfig::default().max_iterations);
+    let back: SampleConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+    assert_eq!(back, c);
+}
