@@ -10,6 +10,7 @@
 
 pub mod api;
 pub mod design;
+pub mod jobs;
 pub mod maps;
 pub mod needle;
 pub mod sampling;

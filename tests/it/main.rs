@@ -7,4 +7,6 @@ mod api_ops;
 mod api_support;
 mod cli_maps;
 mod design_cma;
+mod jobs_core;
+mod jobs_support;
 mod support;

@@ -1,0 +1,336 @@
+//! The job system against real databases (a SQLite file; PostgreSQL on
+//! 127.0.0.1:5432, one database per test), with the counting runner:
+//! lifecycle, progress, cancel, idempotency, bounds, deadline, TTL, delete,
+//! and take-over of a killed node's job from its last checkpoint.
+
+use crate::jobs_support::*;
+use crate::support::scratch;
+use anistitch::jobs::{JobError, JobStatus, JobsConfig, ListFilter};
+use std::time::{Duration, Instant};
+
+const T: Duration = Duration::from_secs(30);
+
+#[test]
+fn job_runs_to_success_with_progress_result_and_artefact() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), true);
+    let job = node.submit(5, 20);
+    assert_eq!(job.status, JobStatus::Enqueued);
+    assert_eq!(job.progress.as_ref().unwrap().max_generations, 5);
+    assert_eq!(job.id.len(), 32, "uuid v7, hex");
+    let done = node.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+    assert_eq!(done.attempt, 1);
+    assert_eq!(done.completions, 1);
+    let p = done.progress.clone().unwrap();
+    assert_eq!((p.generation, p.max_generations, p.evaluations), (5, 5, 50));
+    assert_eq!(p.fraction, 1.0);
+    assert_eq!(p.best_loss, Some(0.2));
+    assert!(done.started_ms.unwrap() >= done.created_ms);
+    assert!(done.finished_ms.unwrap() >= done.started_ms.unwrap());
+    let ttl = JobsConfig::default().ttl.as_millis() as i64;
+    assert_eq!(done.expires_ms, Some(done.finished_ms.unwrap() + ttl));
+    assert_eq!(state_of(&done).history, vec![1, 2, 3, 4, 5]);
+    assert_eq!(done.artefacts, vec!["history.json".to_string()]);
+    let (ct, bytes) = node
+        .block_on(node.sys.artefact(&job.id, "history.json"))
+        .unwrap();
+    assert_eq!(ct, "application/json");
+    let stored: CountState = serde_json::from_slice(&bytes).unwrap();
+    assert_eq!(stored.history, vec![1, 2, 3, 4, 5]);
+    assert!(matches!(
+        node.block_on(node.sys.artefact(&job.id, "nope.png")),
+        Err(JobError::ArtefactNotFound { .. })
+    ));
+}
+
+#[test]
+fn list_filters_by_status_and_kind_with_a_cursor() {
+    let dir = scratch();
+    // No workers: everything stays enqueued unless canceled.
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), false);
+    let ids: Vec<String> = (0..5).map(|i| node.submit(3 + i, 10).id).collect();
+    node.block_on(node.sys.cancel(&ids[1])).unwrap();
+    let all = |f: ListFilter| node.block_on(node.sys.list(&f)).unwrap();
+    let page1 = all(ListFilter {
+        limit: 2,
+        ..Default::default()
+    });
+    assert_eq!(
+        page1.iter().map(|j| &j.id).collect::<Vec<_>>(),
+        vec![&ids[4], &ids[3]],
+        "newest first"
+    );
+    let page2 = all(ListFilter {
+        limit: 10,
+        before: Some(page1[1].id.clone()),
+        ..Default::default()
+    });
+    assert_eq!(
+        page2.iter().map(|j| &j.id).collect::<Vec<_>>(),
+        vec![&ids[2], &ids[1], &ids[0]]
+    );
+    let canceled = all(ListFilter {
+        limit: 10,
+        status: Some(JobStatus::Canceled),
+        ..Default::default()
+    });
+    assert_eq!(canceled.len(), 1);
+    assert_eq!(canceled[0].id, ids[1]);
+    let plans = all(ListFilter {
+        limit: 10,
+        kind: Some(anistitch::jobs::JobKind::Plan),
+        ..Default::default()
+    });
+    assert!(plans.is_empty());
+}
+
+#[test]
+fn cancel_stops_a_running_job_within_two_seconds_and_keeps_its_best() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), true);
+    let job = node.submit(10_000, 20);
+    node.wait(&job.id, T, |j| {
+        j.progress.as_ref().is_some_and(|p| p.generation >= 3)
+    });
+    let t0 = Instant::now();
+    let after = node.block_on(node.sys.cancel(&job.id)).unwrap();
+    assert!(after.cancel_requested);
+    let done = node.wait_terminal(&job.id, Duration::from_secs(2));
+    assert!(t0.elapsed() <= Duration::from_secs(2));
+    assert_eq!(done.status, JobStatus::Canceled);
+    assert_eq!(done.completions, 1);
+    let s = state_of(&done);
+    assert!(s.history.len() >= 3 && s.history.len() < 10_000, "{s:?}");
+    assert_eq!(done.artefacts, vec!["history.json".to_string()]);
+    // Idempotent: cancelling again changes nothing.
+    let again = node.block_on(node.sys.cancel(&job.id)).unwrap();
+    assert_eq!(again.status, JobStatus::Canceled);
+    assert_eq!(again.completions, 1);
+    assert_eq!(again.revision, done.revision);
+}
+
+#[test]
+fn cancel_of_an_enqueued_job_is_immediate_and_delete_forgets_finished_jobs() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), false);
+    let job = node.submit(5, 10);
+    let c = node.block_on(node.sys.cancel(&job.id)).unwrap();
+    assert_eq!(c.status, JobStatus::Canceled);
+    assert!(c.finished_ms.is_some());
+    node.block_on(node.sys.delete(&job.id)).unwrap();
+    assert!(matches!(node.get(&job.id), Err(JobError::NotFound(_))));
+    assert!(matches!(
+        node.block_on(node.sys.delete(&job.id)),
+        Err(JobError::NotFound(_))
+    ));
+    assert!(matches!(
+        node.block_on(node.sys.cancel("0000")),
+        Err(JobError::NotFound(_))
+    ));
+}
+
+#[test]
+fn delete_refuses_a_running_job() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), true);
+    let job = node.submit(10_000, 20);
+    node.wait(&job.id, T, |j| j.status == JobStatus::Processing);
+    match node.block_on(node.sys.delete(&job.id)) {
+        Err(JobError::StillRunning { status, .. }) => assert_eq!(status, "processing"),
+        other => panic!("expected StillRunning, got {other:?}"),
+    }
+    node.block_on(node.sys.cancel(&job.id)).unwrap();
+    node.wait_terminal(&job.id, T);
+    node.block_on(node.sys.delete(&job.id)).unwrap();
+    assert!(matches!(
+        node.block_on(node.sys.artefact(&job.id, "history.json")),
+        Err(JobError::ArtefactNotFound { .. })
+    ));
+}
+
+#[test]
+fn idempotency_key_replays_the_same_job_and_refuses_another_body() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), false);
+    let mut req = count_request(7, 10);
+    req.idempotency_key = Some("key-1".into());
+    let a = node.block_on(node.sys.submit(req.clone())).unwrap();
+    assert!(a.created);
+    // Same body with the keys in another order is the same request.
+    let mut same = req.clone();
+    same.input.params = serde_json::json!({"ms_per_generation": 10, "generations": 7});
+    let b = node.block_on(node.sys.submit(same)).unwrap();
+    assert!(!b.created);
+    assert_eq!(a.job.id, b.job.id);
+    let mut other = req.clone();
+    other.input.params["generations"] = serde_json::json!(8);
+    match node.block_on(node.sys.submit(other)) {
+        Err(JobError::IdempotencyMismatch { key, job_id }) => {
+            assert_eq!((key.as_str(), job_id), ("key-1", a.job.id.clone()))
+        }
+        other => panic!("expected IdempotencyMismatch, got {other:?}"),
+    }
+    let all = node
+        .block_on(node.sys.list(&ListFilter {
+            limit: 10,
+            ..Default::default()
+        }))
+        .unwrap();
+    assert_eq!(all.len(), 1);
+}
+
+#[test]
+fn bounds_queue_limit_deadline_cap_and_validation_before_enqueue() {
+    let dir = scratch();
+    let config = JobsConfig {
+        max_queued: 2,
+        ..fast_config()
+    };
+    let node = Node::start(&sqlite_url(dir.path()), config.clone(), false);
+    node.submit(3, 10);
+    node.submit(3, 10);
+    match node.submit_req(count_request(3, 10)) {
+        Err(JobError::QueueFull { queued, limit }) => assert_eq!((queued, limit), (2, 2)),
+        other => panic!("expected QueueFull, got {other:?}"),
+    }
+    let mut req = count_request(3, 10);
+    req.deadline_seconds = Some(config.max_deadline.as_secs() + 1);
+    let e = node.submit_req(req).unwrap_err();
+    assert!(e.to_string().contains("deadline_seconds"), "{e}");
+    let e = node.submit_req(count_request(0, 10)).unwrap_err();
+    assert!(e.to_string().contains("generations"), "{e}");
+    let mut req = count_request(3, 10);
+    req.input.params["extra"] = serde_json::json!(1);
+    assert!(matches!(
+        node.submit_req(req),
+        Err(JobError::Invalid { .. })
+    ));
+    let mut req = count_request(3, 10);
+    req.kind = anistitch::jobs::JobKind::Calibrate;
+    assert!(matches!(
+        node.submit_req(req),
+        Err(JobError::KindUnavailable("calibrate"))
+    ));
+}
+
+#[test]
+fn a_job_past_its_deadline_fails_with_the_reason_and_keeps_its_best() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), true);
+    let mut req = count_request(10_000, 20);
+    req.deadline_seconds = Some(1);
+    let job = node.submit_req(req).unwrap();
+    let done = node.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Failed);
+    let err = done.error.clone().unwrap();
+    assert_eq!(err.code, "deadline_exceeded");
+    assert!(
+        err.detail.contains("deadline_seconds = 1"),
+        "{}",
+        err.detail
+    );
+    assert!(!state_of(&done).history.is_empty());
+}
+
+#[test]
+fn finished_jobs_are_forgotten_after_their_ttl() {
+    let dir = scratch();
+    let config = JobsConfig {
+        ttl: Duration::from_millis(300),
+        sweep_interval: Duration::from_millis(100),
+        ..fast_config()
+    };
+    let node = Node::start(&sqlite_url(dir.path()), config, true);
+    let job = node.submit(2, 10);
+    let t0 = Instant::now();
+    loop {
+        match node.get(&job.id) {
+            Err(JobError::NotFound(_)) => break,
+            Ok(_) => assert!(t0.elapsed() < T, "never swept"),
+            Err(e) => panic!("{e}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Kill a node mid-run: another node takes the job over from its last
+/// checkpoint within 10 s and finishes it, generations continuous.
+fn takeover_after_kill(url: &str) {
+    let mut a = Node::start(url, fast_config(), true);
+    let job = a.submit(40, 100);
+    a.wait(&job.id, T, |j| {
+        j.progress.as_ref().is_some_and(|p| p.generation >= 5)
+    });
+    a.kill();
+    let t_kill = Instant::now();
+    let b = Node::start(url, fast_config(), true);
+    let taken = b.wait(&job.id, T, |j| j.attempt >= 2);
+    assert!(
+        t_kill.elapsed() < Duration::from_secs(10),
+        "take-over after {:?}",
+        t_kill.elapsed()
+    );
+    assert_eq!(taken.status, JobStatus::Processing);
+    let done = b.wait_terminal(&job.id, Duration::from_secs(60));
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+    assert_eq!(done.completions, 1);
+    assert_eq!(done.attempt, 2);
+    let s = state_of(&done);
+    assert_eq!(s.history, (1..=40).collect::<Vec<u64>>(), "continuous");
+    assert_eq!(s.starts.len(), 2, "{s:?}");
+    assert_eq!(s.starts[0], 0);
+    assert!(
+        s.starts[1] >= 4,
+        "resumed from a checkpoint, not zero: {s:?}"
+    );
+}
+
+#[test]
+fn sqlite_killed_node_job_resumes_from_checkpoint() {
+    let dir = scratch();
+    takeover_after_kill(&sqlite_url(dir.path()));
+}
+
+#[test]
+fn postgres_killed_node_job_resumes_from_checkpoint() {
+    let db = PgDatabase::new();
+    takeover_after_kill(&db.url);
+}
+
+#[test]
+fn postgres_two_nodes_twenty_jobs_one_killed_each_succeeds_exactly_once() {
+    let db = PgDatabase::new();
+    let mut a = Node::start(&db.url, fast_config(), true);
+    let b = Node::start(&db.url, fast_config(), true);
+    let mut ids = Vec::new();
+    for i in 0..20 {
+        let node = if i % 2 == 0 { &a } else { &b };
+        ids.push(node.submit(8, 100).id);
+    }
+    // Wait until node A is running something, then kill it.
+    let a_id = a.sys.worker_id().to_string();
+    let t0 = Instant::now();
+    loop {
+        let running = ids
+            .iter()
+            .filter(|id| b.get(id).unwrap().status == JobStatus::Processing)
+            .count();
+        if running >= 3 {
+            break;
+        }
+        assert!(t0.elapsed() < T, "nothing ran");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    a.kill();
+    let _ = a_id;
+    let mut taken_over = 0;
+    for id in &ids {
+        let done = b.wait_terminal(id, Duration::from_secs(180));
+        assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+        assert_eq!(done.completions, 1, "{done:#?}");
+        assert_eq!(state_of(&done).history, (1..=8).collect::<Vec<u64>>());
+        taken_over += usize::from(done.attempt >= 2);
+    }
+    assert!(taken_over >= 1, "the killed node held no job");
+}

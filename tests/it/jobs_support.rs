@@ -1,0 +1,260 @@
+//! Helpers for the job tests: a counting runner whose checkpoints record
+//! which generations ran in which attempt, databases (a temporary SQLite
+//! file, or a fresh PostgreSQL database per test), and job systems on their
+//! own tokio runtimes so a test can kill one abruptly like `kill -9`.
+
+#![allow(dead_code)]
+
+use anistitch::jobs::{
+    Artefact, Checkpoint, JobDb, JobError, JobInput, JobKind, JobRecord, JobRunner, JobSystem,
+    JobsConfig, Progress, RunContext, RunFailure, RunOutput, SubmitRequest,
+};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+/// Parameters of the counting job.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CountParams {
+    pub generations: u64,
+    pub ms_per_generation: u64,
+}
+
+/// The counting runner's checkpoint: every generation it computed, and the
+/// generation each attempt started from.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CountState {
+    pub history: Vec<u64>,
+    pub starts: Vec<u64>,
+}
+
+/// Counts generations, sleeping between them, checkpointing each one.
+pub struct CountRunner;
+
+impl JobRunner for CountRunner {
+    fn kind(&self) -> JobKind {
+        JobKind::Optimize
+    }
+
+    fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
+        let p: CountParams = serde_json::from_value(input.params)
+            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        if p.generations == 0 || p.generations > 10_000 {
+            return Err(JobError::invalid(
+                "generations",
+                format!("{} is outside 1..=10000", p.generations),
+            ));
+        }
+        Ok(JobInput {
+            params: serde_json::to_value(p).unwrap(),
+            files: input.files,
+        })
+    }
+
+    fn planned_generations(&self, input: &JobInput) -> u64 {
+        input.params["generations"].as_u64().unwrap_or(0)
+    }
+
+    fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
+        let p: CountParams = serde_json::from_value(input.params.clone()).unwrap();
+        let mut state: CountState = match &ctx.resume {
+            Some(cp) => serde_json::from_slice(&cp.state).unwrap(),
+            None => CountState::default(),
+        };
+        let start = state.history.last().copied().unwrap_or(0);
+        state.starts.push(start);
+        let t0 = Instant::now();
+        for g in start..p.generations {
+            if ctx.cancel.load(Ordering::Relaxed) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(p.ms_per_generation));
+            state.history.push(g + 1);
+            (ctx.progress)(Progress::new(
+                g + 1,
+                p.generations,
+                (g + 1) * 10,
+                Some(1.0 / (g + 1) as f64),
+                Some(0.5),
+                t0.elapsed().as_millis() as u64,
+            ));
+            (ctx.checkpoint)(Checkpoint {
+                generation: g + 1,
+                state: serde_json::to_vec(&state).unwrap(),
+            });
+        }
+        if state.history.is_empty() {
+            return Err(RunFailure::Stopped);
+        }
+        let history = serde_json::to_vec(&state).unwrap();
+        Ok(RunOutput {
+            result: serde_json::to_value(&state).unwrap(),
+            artefacts: vec![Artefact {
+                name: "history.json".into(),
+                content_type: "application/json".into(),
+                bytes: history,
+            }],
+        })
+    }
+}
+
+/// A fresh PostgreSQL database on 127.0.0.1:5432, dropped with the guard.
+pub struct PgDatabase {
+    pub url: String,
+    name: String,
+}
+
+pub const PG_ADMIN: &str = "postgres://postgres@127.0.0.1:5432/test";
+
+impl PgDatabase {
+    pub fn new() -> PgDatabase {
+        let name = format!("anistitch_t_{}", uuid::Uuid::new_v4().simple());
+        rt().block_on(async {
+            let pool = sqlx::PgPool::connect(PG_ADMIN)
+                .await
+                .expect("PostgreSQL on 127.0.0.1:5432");
+            sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+                .execute(&pool)
+                .await
+                .expect("create database");
+        });
+        PgDatabase {
+            url: format!("postgres://postgres@127.0.0.1:5432/{name}"),
+            name,
+        }
+    }
+}
+
+impl Drop for PgDatabase {
+    fn drop(&mut self) {
+        let name = self.name.clone();
+        let _ = std::thread::spawn(move || {
+            rt().block_on(async {
+                if let Ok(pool) = sqlx::PgPool::connect(PG_ADMIN).await {
+                    let _ = sqlx::query(sqlx::AssertSqlSafe(format!(
+                        "DROP DATABASE IF EXISTS {name} WITH (FORCE)"
+                    )))
+                    .execute(&pool)
+                    .await;
+                }
+            })
+        })
+        .join();
+    }
+}
+
+pub fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// Timings short enough for tests.
+pub fn fast_config() -> JobsConfig {
+    JobsConfig {
+        cpu_threads: 2,
+        lease: Duration::from_secs(2),
+        heartbeat: Duration::from_secs(1),
+        poll_interval: Duration::from_millis(100),
+        progress_interval: Duration::from_millis(200),
+        ..JobsConfig::default()
+    }
+}
+
+/// A job system on its own runtime; dropping `rt` (or `kill`) ends it
+/// abruptly, the way `kill -9` ends a process.
+pub struct Node {
+    pub rt: Option<tokio::runtime::Runtime>,
+    pub sys: JobSystem,
+}
+
+impl Node {
+    pub fn start(url: &str, config: JobsConfig, run_workers: bool) -> Node {
+        let rt = rt();
+        let sys = rt.block_on(async {
+            let db = JobDb::connect(url).await.expect("connect");
+            db.migrate().await.expect("migrate");
+            let sys = JobSystem::new(db, config, vec![Arc::new(CountRunner)]).expect("system");
+            if run_workers {
+                sys.start();
+            }
+            sys
+        });
+        Node { rt: Some(rt), sys }
+    }
+
+    pub fn block_on<F: Future>(&self, f: F) -> F::Output {
+        self.rt.as_ref().expect("running").block_on(f)
+    }
+
+    pub fn submit(&self, generations: u64, ms: u64) -> JobRecord {
+        self.submit_req(count_request(generations, ms))
+            .expect("submit")
+    }
+
+    pub fn submit_req(&self, req: SubmitRequest) -> Result<JobRecord, JobError> {
+        self.block_on(self.sys.submit(req)).map(|s| s.job)
+    }
+
+    pub fn get(&self, id: &str) -> Result<JobRecord, JobError> {
+        self.block_on(self.sys.get(id))
+    }
+
+    /// Poll until `pred` holds; panics with the last state after `timeout`.
+    pub fn wait(
+        &self,
+        id: &str,
+        timeout: Duration,
+        pred: impl Fn(&JobRecord) -> bool,
+    ) -> JobRecord {
+        let t0 = Instant::now();
+        loop {
+            let j = self.get(id).expect("job exists");
+            if pred(&j) {
+                return j;
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "timed out after {timeout:?} waiting on {j:#?}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    pub fn wait_terminal(&self, id: &str, timeout: Duration) -> JobRecord {
+        self.wait(id, timeout, |j| j.status.is_terminal())
+    }
+
+    /// End this node at once: its tasks (workers, heartbeats, lease
+    /// renewals) stop without any clean-up.
+    pub fn kill(&mut self) {
+        if let Some(rt) = self.rt.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
+pub fn count_request(generations: u64, ms: u64) -> SubmitRequest {
+    SubmitRequest {
+        kind: JobKind::Optimize,
+        input: JobInput {
+            params: serde_json::json!({"generations": generations, "ms_per_generation": ms}),
+            files: Default::default(),
+        },
+        deadline_seconds: None,
+        idempotency_key: None,
+    }
+}
+
+pub fn sqlite_url(dir: &std::path::Path) -> String {
+    format!("sqlite://{}", dir.join("jobs.db").display())
+}
+
+/// The counting state stored as a finished job's result.
+pub fn state_of(job: &JobRecord) -> CountState {
+    serde_json::from_value(job.result.clone().expect("result")).expect("count state")
+}
