@@ -10,6 +10,7 @@
 #![allow(dead_code)]
 
 mod maps;
+mod sample;
 mod serve;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +33,8 @@ enum Command {
     /// Built-in example maps.
     #[command(subcommand)]
     Maps(maps::MapsCommand),
+    /// Sample points from a density map (dither, stratified, CVT).
+    Sample(sample::SampleArgs),
     /// Run the HTTP service (plans over REST, OpenAPI at /docs).
     Serve(serve::ServeArgs),
 }
@@ -58,6 +61,7 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Maps(cmd) => maps::run(cmd),
+        Command::Sample(args) => sample::run(args),
         Command::Serve(args) => serve::run(args),
     };
     match result {

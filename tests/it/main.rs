@@ -6,6 +6,7 @@ mod api_openapi;
 mod api_ops;
 mod api_support;
 mod cli_maps;
+mod cli_sample;
 mod design_cma;
 mod jobs_core;
 mod jobs_support;

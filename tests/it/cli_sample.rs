@@ -1,0 +1,200 @@
+//! `anistitch sample`: CSV and preview written, summary printed, and every
+//! kind of bad input refused with exit 2 and one line naming the argument.
+
+use crate::support::*;
+use std::path::Path;
+
+fn read_csv(path: &Path) -> Vec<[f64; 2]> {
+    let text = std::fs::read_to_string(path).expect("csv");
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("x_mm,y_mm"));
+    lines
+        .map(|l| {
+            let (x, y) = l.split_once(',').expect("two columns");
+            [x.parse().unwrap(), y.parse().unwrap()]
+        })
+        .collect()
+}
+
+#[test]
+fn sample_writes_points_preview_and_summary() {
+    let dir = scratch();
+    cli_ok(
+        dir.path(),
+        &[
+            "maps", "example", "gradient", "--size", "64", "--out", "g.png",
+        ],
+    );
+    for method in ["dither", "stratified", "cvt"] {
+        let out = format!("{method}.csv");
+        let stdout = cli_ok(
+            dir.path(),
+            &[
+                "sample",
+                "--density",
+                "g.png",
+                "--method",
+                method,
+                "--points",
+                "1500",
+                "--seed",
+                "3",
+                "--out",
+                &out,
+                "--preview",
+                "p.png",
+                "--fabric-mm",
+                "120x80",
+                "--iterations",
+                "30",
+            ],
+        );
+        let pts = read_csv(&dir.path().join(&out));
+        assert!(
+            (pts.len() as f64 - 1500.0).abs() <= 15.0,
+            "{method}: {}",
+            pts.len()
+        );
+        assert!(
+            pts.iter()
+                .all(|p| p[0] > 0.0 && p[0] < 120.0 && p[1] > 0.0 && p[1] < 80.0)
+        );
+        // Density rises to the right (x), so the right half holds more.
+        let right = pts.iter().filter(|p| p[0] > 60.0).count();
+        assert!(right * 2 > pts.len() + pts.len() / 5, "{method}: {right}");
+        assert!(
+            stdout.contains(&format!("points: {}", pts.len())),
+            "{stdout}"
+        );
+        assert!(stdout.contains("density exponent: "), "{stdout}");
+        assert!(stdout.contains("iterations: "), "{stdout}");
+        let img = image::open(dir.path().join("p.png")).expect("preview");
+        assert_eq!((img.width(), img.height()), (800, 533));
+    }
+}
+
+#[test]
+fn sample_accepts_builtin_examples_and_is_deterministic() {
+    let dir = scratch();
+    let args = |out: &'static str, seed: &'static str| {
+        [
+            "sample",
+            "--density",
+            "example:circles",
+            "--example-px",
+            "64",
+            "--points",
+            "800",
+            "--seed",
+            seed,
+            "--out",
+            out,
+        ]
+    };
+    cli_ok(dir.path(), &args("a.csv", "1"));
+    cli_ok(dir.path(), &args("b.csv", "1"));
+    cli_ok(dir.path(), &args("c.csv", "2"));
+    let a = std::fs::read(dir.path().join("a.csv")).unwrap();
+    assert_eq!(a, std::fs::read(dir.path().join("b.csv")).unwrap());
+    assert_ne!(a, std::fs::read(dir.path().join("c.csv")).unwrap());
+}
+
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+/// A PNG that declares w × h pixels and carries no image data.
+fn bomb_png(w: u32, h: u32) -> Vec<u8> {
+    let mut out = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+    let mut c = b"IHDR".to_vec();
+    c.extend_from_slice(&w.to_be_bytes());
+    c.extend_from_slice(&h.to_be_bytes());
+    c.extend_from_slice(&[8, 0, 0, 0, 0]);
+    out.extend_from_slice(&13u32.to_be_bytes());
+    out.extend_from_slice(&c);
+    out.extend_from_slice(&crc32(&c).to_be_bytes());
+    out
+}
+
+/// Exit 2, exactly one line on stderr, naming `arg`.
+fn refused(dir: &Path, args: &[&str], arg: &str) {
+    let stderr = cli_err(dir, args, arg);
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+}
+
+#[test]
+fn bad_sample_input_exits_2_naming_the_argument() {
+    let dir = scratch();
+    let d = dir.path();
+    cli_ok(
+        d,
+        &["maps", "example", "flat", "--size", "32", "--out", "ok.png"],
+    );
+    let good = std::fs::read(d.join("ok.png")).unwrap();
+    std::fs::write(d.join("text.png"), b"this is not a PNG at all").unwrap();
+    std::fs::write(d.join("trunc.png"), &good[..good.len() / 2]).unwrap();
+    std::fs::write(d.join("bomb.png"), bomb_png(200_000, 200_000)).unwrap();
+    let with = |density: &'static str, extra: &[&'static str]| {
+        let mut v = vec!["sample", "--density", density, "--out", "o.csv"];
+        v.extend_from_slice(extra);
+        v
+    };
+    refused(d, &with("missing.png", &[]), "--density");
+    refused(d, &with("text.png", &[]), "--density");
+    refused(d, &with("trunc.png", &[]), "--density");
+    refused(d, &with("bomb.png", &[]), "--density");
+    refused(d, &with("example:nope", &[]), "--density");
+    refused(d, &with("ok.png", &["--points", "0"]), "--points");
+    refused(
+        d,
+        &with("ok.png", &["--points", "1000000000000"]),
+        "--points",
+    );
+    refused(d, &with("ok.png", &["--points", "-5"]), "--points");
+    refused(d, &with("ok.png", &["--points", "many"]), "--points");
+    refused(d, &with("ok.png", &["--fabric-mm", "0x100"]), "--fabric-mm");
+    refused(
+        d,
+        &with("ok.png", &["--fabric-mm", "-10x100"]),
+        "--fabric-mm",
+    );
+    refused(
+        d,
+        &with("ok.png", &["--fabric-mm", "NaNx100"]),
+        "--fabric-mm",
+    );
+    refused(d, &with("ok.png", &["--fabric-mm", "wide"]), "--fabric-mm");
+    refused(d, &with("ok.png", &["--method", "voronoi"]), "--method");
+    refused(d, &with("ok.png", &["--iterations", "-1"]), "--iterations");
+    refused(
+        d,
+        &with("ok.png", &["--supersampling", "99"]),
+        "--supersampling",
+    );
+    // A white map has nothing to sample.
+    let white = image::GrayImage::from_pixel(8, 8, image::Luma([255u8]));
+    white.save(d.join("white.png")).unwrap();
+    refused(d, &with("white.png", &[]), "--density");
+    refused(
+        d,
+        &[
+            "sample",
+            "--density",
+            "ok.png",
+            "--out",
+            "/nonexistent/dir/o.csv",
+        ],
+        "--out",
+    );
+}
