@@ -11,10 +11,14 @@
 pub mod api;
 pub mod design;
 pub mod jobs;
+pub mod export;
 pub mod maps;
 pub mod needle;
 pub mod sampling;
 
+pub use export::{
+    ExportConfig, ExportError, Exported, Format, SafetyReport, export, safety_report,
+};
 pub use maps::{DecodeLimits, DensityMap, Direction, DirectionMap, FabricSize, MapError, MapKind};
 pub use needle::{MachineLimits, NeedleEvent, NeedleKind};
 pub use sampling::{

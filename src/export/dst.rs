@@ -1,0 +1,904 @@
+//! Tajima DST: writer (byte-exact, notes §1) and a strict, never-panicking
+//! reader.
+//!
+//! A DST file is a 512-byte ASCII header, then 3-byte balanced-ternary
+//! records (±121 units of 0.1 mm per axis, +y up), then `00 00 F3`. DST has
+//! no trim code: a run of jumps is read as a trim, so a trim is written as
+//! `trim_jumps` zero-sum jumps (pyembroidery's pattern) before the travel.
+//!
+//! It is NOT a general pattern editor: it writes the needle path it is given
+//! (splitting long moves), and reads files back into records and needle
+//! events; it does not resize, reorder or add lock stitches.
+
+use super::frame::{MachineEvent, Step, for_each_step};
+use crate::needle::{NeedleEvent, NeedleKind};
+use serde::Serialize;
+
+/// Largest displacement per axis in one record, in 0.1 mm.
+pub const MAX_UNITS: i32 = 121;
+/// Size of the header.
+pub const HEADER_LEN: usize = 512;
+/// The end record.
+pub const END: [u8; 3] = [0x00, 0x00, 0xF3];
+/// The colour-change (stop) record.
+pub const COLOR_CHANGE: [u8; 3] = [0x00, 0x00, 0xC3];
+
+/// What one record does after its move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DstCommand {
+    /// Move, then penetrate.
+    Stitch,
+    /// Move without penetrating.
+    Jump,
+    /// Stop for a colour change (`..C3`).
+    ColorChange,
+    /// pyembroidery's sequin-mode toggle (`..43`); read, never written.
+    SequinMode,
+}
+
+/// One decoded record (END excluded): DST-native displacement (+y up).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub struct DstRecord {
+    pub dx: i32,
+    pub dy: i32,
+    pub command: DstCommand,
+}
+
+/// Encode one stitch or jump record; `None` if a displacement exceeds
+/// ±121 or the command is not a movement. Greedy balanced ternary with the
+/// same thresholds as pyembroidery and libembroidery (notes §1.3).
+pub fn encode_record(dx: i32, dy: i32, command: DstCommand) -> Option<[u8; 3]> {
+    if dx.abs() > MAX_UNITS || dy.abs() > MAX_UNITS {
+        return None;
+    }
+    let mut b = match command {
+        DstCommand::Stitch => [0, 0, 0x03],
+        DstCommand::Jump => [0, 0, 0x83],
+        DstCommand::ColorChange | DstCommand::SequinMode => return None,
+    };
+    // (byte, bit) for +d and −d at weights 81, 27, 9, 3, 1.
+    const X: [(usize, u8, u8, i32); 5] = [
+        (2, 0x04, 0x08, 81),
+        (1, 0x04, 0x08, 27),
+        (0, 0x04, 0x08, 9),
+        (1, 0x01, 0x02, 3),
+        (0, 0x01, 0x02, 1),
+    ];
+    const Y: [(usize, u8, u8, i32); 5] = [
+        (2, 0x20, 0x10, 81),
+        (1, 0x20, 0x10, 27),
+        (0, 0x20, 0x10, 9),
+        (1, 0x80, 0x40, 3),
+        (0, 0x80, 0x40, 1),
+    ];
+    for (table, mut r) in [(&X, dx), (&Y, dy)] {
+        for &(byte, plus, minus, w) in table.iter() {
+            // Take ±w when |r| > w/2, i.e. the remainder's nearest multiple.
+            let half = w / 2;
+            if r > half {
+                b[byte] |= plus;
+                r -= w;
+            } else if r < -half {
+                b[byte] |= minus;
+                r += w;
+            }
+        }
+        debug_assert_eq!(r, 0);
+    }
+    Some(b)
+}
+
+const fn bit(b: u8, n: u32) -> i8 {
+    ((b >> n) & 1) as i8
+}
+
+const fn decode_tables() -> [[(i8, i8); 256]; 3] {
+    let mut t = [[(0i8, 0i8); 256]; 3];
+    let mut v = 0;
+    while v < 256 {
+        let b = v as u8;
+        // byte 0: y+1 y−1 y+9 y−9 x−9 x+9 x−1 x+1 (bits 7..0)
+        t[0][v] = (
+            bit(b, 0) - bit(b, 1) + 9 * (bit(b, 2) - bit(b, 3)),
+            bit(b, 7) - bit(b, 6) + 9 * (bit(b, 5) - bit(b, 4)),
+        );
+        // byte 1: y+3 y−3 y+27 y−27 x−27 x+27 x−3 x+3
+        t[1][v] = (
+            3 * (bit(b, 0) - bit(b, 1)) + 27 * (bit(b, 2) - bit(b, 3)),
+            3 * (bit(b, 7) - bit(b, 6)) + 27 * (bit(b, 5) - bit(b, 4)),
+        );
+        // byte 2: jump colour y+81 y−81 x−81 x+81 1 1
+        t[2][v] = (81 * (bit(b, 2) - bit(b, 3)), 81 * (bit(b, 5) - bit(b, 4)));
+        v += 1;
+    }
+    t
+}
+
+static DECODE: [[(i8, i8); 256]; 3] = decode_tables();
+
+/// Decode one record's displacement (DST-native, +y up).
+pub fn decode_displacement(r: [u8; 3]) -> (i32, i32) {
+    let a = DECODE[0][r[0] as usize];
+    let b = DECODE[1][r[1] as usize];
+    let c = DECODE[2][r[2] as usize];
+    (
+        a.0 as i32 + b.0 as i32 + c.0 as i32,
+        a.1 as i32 + b.1 as i32 + c.1 as i32,
+    )
+}
+
+/// Options of the DST writer.
+#[derive(Debug, Clone)]
+pub(crate) struct WriteOptions<'a> {
+    pub label: &'a str,
+    pub trim_jumps: usize,
+    /// Hoop half-size in units: the trim pattern stays inside it.
+    pub hoop_half: (i32, i32),
+}
+
+/// The writer's body plus the header numbers it implies.
+struct Body {
+    bytes: Vec<u8>,
+    records: usize,
+    color_changes: usize,
+}
+
+impl Body {
+    fn push(&mut self, dx: i32, dy: i32, command: DstCommand) {
+        let r = encode_record(dx, dy, command).expect("moves are split to ±121 before encoding");
+        self.bytes.extend_from_slice(&r);
+        self.records += 1;
+    }
+    fn raw(&mut self, r: [u8; 3]) {
+        self.bytes.extend_from_slice(&r);
+        self.records += 1;
+    }
+}
+
+/// The header numbers that overflow their fixed-width field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("DST header field {field}: {value} does not fit (at most {max})")]
+pub struct HeaderOverflow {
+    pub field: &'static str,
+    pub value: usize,
+    pub max: usize,
+}
+
+/// Write machine events (positions already checked to be within
+/// ±`MAX_ABS_UNITS`) as a complete DST file.
+pub(crate) fn write(events: &[MachineEvent], o: &WriteOptions) -> Result<Vec<u8>, HeaderOverflow> {
+    let mut body = Body {
+        bytes: Vec::with_capacity(events.len() * 3 + 64),
+        records: 0,
+        color_changes: 0,
+    };
+    for_each_step(events, MAX_UNITS, o.trim_jumps, |step| match step {
+        Step::Stitch(dx, dy) => body.push(dx, dy, DstCommand::Stitch),
+        Step::Jump(dx, dy) => body.push(dx, dy, DstCommand::Jump),
+        Step::Trim { at } => trim_pattern(&mut body, at, o),
+        Step::ColorChange => {
+            body.raw(COLOR_CHANGE);
+            body.color_changes += 1;
+        }
+    });
+    body.raw(END);
+
+    // Extents from the start point (the hoop centre) in DST orientation,
+    // whether or not the design contains it (notes §1.9).
+    let (mut px, mut mx, mut py, mut my) = (0i32, 0i32, 0i32, 0i32);
+    for e in events {
+        px = px.max(e.x);
+        mx = mx.max(-e.x);
+        py = py.max(e.y);
+        my = my.max(-e.y);
+    }
+    let (ax, ay) = events.last().map_or((0, 0), |e| (e.x, e.y));
+    if body.records > 9_999_999 {
+        return Err(HeaderOverflow {
+            field: "ST",
+            value: body.records,
+            max: 9_999_999,
+        });
+    }
+    if body.color_changes > 999 {
+        return Err(HeaderOverflow {
+            field: "CO",
+            value: body.color_changes,
+            max: 999,
+        });
+    }
+    let sign = |v: i32| if v < 0 { '-' } else { '+' };
+    let header = format!(
+        "LA:{:<16}\rST:{:>7}\rCO:{:>3}\r+X:{:>5}\r-X:{:>5}\r+Y:{:>5}\r-Y:{:>5}\rAX:{}{:>5}\rAY:{}{:>5}\rMX:+{:>5}\rMY:+{:>5}\rPD:******\r\x1a",
+        o.label,
+        body.records,
+        body.color_changes,
+        px,
+        mx,
+        py,
+        my,
+        sign(ax),
+        ax.abs(),
+        sign(ay),
+        ay.abs(),
+        0,
+        0
+    );
+    let mut out = Vec::with_capacity(HEADER_LEN + body.bytes.len());
+    out.extend_from_slice(header.as_bytes());
+    debug_assert!(out.len() <= HEADER_LEN);
+    out.resize(HEADER_LEN, b' ');
+    out.extend_from_slice(&body.bytes);
+    Ok(out)
+}
+
+/// `trim_jumps` jumps netting to zero, which machines read as a trim.
+/// pyembroidery's pattern swings ±(0.2, −0.2) mm about the needle; where
+/// that would leave the hoop, swing toward the hoop centre instead.
+fn trim_pattern(body: &mut Body, at: (i32, i32), o: &WriteOptions) {
+    let k = o.trim_jumps.max(1);
+    let inside = |p: (i32, i32)| p.0.abs() <= o.hoop_half.0 && p.1.abs() <= o.hoop_half.1;
+    let (vx, vy) = (2, -2);
+    let standard = inside((at.0 + vx, at.1 + vy)) && inside((at.0 - vx, at.1 - vy));
+    let toward = |c: i32| if c > 0 { -2 } else { 2 };
+    let (tx, ty) = (toward(at.0), toward(at.1));
+    let mut prev = (0i32, 0i32); // offsets from `at`
+    for i in 1..=k {
+        let off = if i == k {
+            (0, 0)
+        } else if standard {
+            if i % 2 == 1 { (vx, vy) } else { (-vx, -vy) }
+        } else if i % 2 == 1 {
+            (tx, ty)
+        } else {
+            (2 * tx, 2 * ty)
+        };
+        body.push(off.0 - prev.0, off.1 - prev.1, DstCommand::Jump);
+        prev = off;
+    }
+}
+
+/// The header fields of a DST file, as read. Numbers are `None` when the
+/// field is absent.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct DstHeader {
+    /// `LA`, spaces trimmed (bytes that are not UTF-8 are replaced).
+    pub label: Option<String>,
+    /// `ST`: record count claimed by the writer (conventions differ, §1.9).
+    pub st: Option<i64>,
+    /// `CO`: colour changes claimed by the writer.
+    pub co: Option<i64>,
+    pub plus_x: Option<i64>,
+    pub minus_x: Option<i64>,
+    pub plus_y: Option<i64>,
+    pub minus_y: Option<i64>,
+    pub ax: Option<i64>,
+    pub ay: Option<i64>,
+    pub mx: Option<i64>,
+    pub my: Option<i64>,
+    /// `PD` and any extension fields (`AU`, `CP`, `TC`, …), in file order.
+    pub other: Vec<(String, String)>,
+}
+
+/// A DST file as read: header, records (END excluded), bytes after END.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DstDesign {
+    pub header: DstHeader,
+    pub records: Vec<DstRecord>,
+    /// Bytes after the END record (a `0x1A` trailer is common).
+    pub trailing_bytes: usize,
+}
+
+/// Why a DST file was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DstReadError {
+    #[error(
+        "DST file is {len} bytes, shorter than the {HEADER_LEN}-byte header plus an end record"
+    )]
+    TooShort { len: usize },
+    #[error("DST header at byte {offset}: {reason}")]
+    Header { offset: usize, reason: String },
+    #[error(
+        "DST record {index} at byte {offset}: byte 2 is {byte:#04x}, which lacks the two low bits every record sets"
+    )]
+    BadRecord {
+        index: usize,
+        offset: usize,
+        byte: u8,
+    },
+    #[error(
+        "DST body is truncated: {len} bytes end inside record {index} (byte {offset}) without the end record 00 00 F3"
+    )]
+    Truncated {
+        len: usize,
+        index: usize,
+        offset: usize,
+    },
+    #[error("DST body has no end record 00 00 F3 after {records} records")]
+    MissingEnd { records: usize },
+}
+
+/// Read a DST file. Strict on structure (header fields well formed, every
+/// record complete with its fixed bits, an END record), tolerant of header
+/// variants (CR or LF separators, missing fields, extension fields, a
+/// missing 0x1A, space or NUL padding, an `ST` that disagrees). Never panics.
+pub fn read(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
+    if bytes.len() < HEADER_LEN + 3 {
+        return Err(DstReadError::TooShort { len: bytes.len() });
+    }
+    let header = parse_header(&bytes[..HEADER_LEN])?;
+    let body = &bytes[HEADER_LEN..];
+    let mut records = Vec::with_capacity(body.len() / 3);
+    let mut chunks = body.chunks_exact(3);
+    for (index, c) in chunks.by_ref().enumerate() {
+        let r = [c[0], c[1], c[2]];
+        let offset = HEADER_LEN + 3 * index;
+        if r[2] & 0x03 != 0x03 {
+            return Err(DstReadError::BadRecord {
+                index,
+                offset,
+                byte: r[2],
+            });
+        }
+        // pyembroidery's decision order (notes §1.3).
+        let command = if r[2] & 0xF3 == 0xF3 {
+            let trailing = bytes.len() - offset - 3;
+            return Ok(DstDesign {
+                header,
+                records,
+                trailing_bytes: trailing,
+            });
+        } else if r[2] & 0xC3 == 0xC3 {
+            DstCommand::ColorChange
+        } else if r[2] & 0x43 == 0x43 {
+            DstCommand::SequinMode
+        } else if r[2] & 0x83 == 0x83 {
+            DstCommand::Jump
+        } else {
+            DstCommand::Stitch
+        };
+        let (dx, dy) = decode_displacement(r);
+        records.push(DstRecord { dx, dy, command });
+    }
+    if !chunks.remainder().is_empty() {
+        return Err(DstReadError::Truncated {
+            len: bytes.len(),
+            index: records.len(),
+            offset: HEADER_LEN + 3 * records.len(),
+        });
+    }
+    Err(DstReadError::MissingEnd {
+        records: records.len(),
+    })
+}
+
+fn parse_header(h: &[u8]) -> Result<DstHeader, DstReadError> {
+    let end = h.iter().position(|&b| b == 0x1A).unwrap_or(h.len());
+    let text = &h[..end];
+    let mut out = DstHeader::default();
+    let blank = |b: u8| b == b' ' || b == 0;
+    if text.iter().all(|&b| blank(b) || b == b'\r' || b == b'\n') {
+        // Some generators leave the header empty; the body still stands.
+        return Ok(out);
+    }
+    let mut start = 0;
+    let mut first = true;
+    while start < text.len() {
+        let stop = text[start..]
+            .iter()
+            .position(|&b| b == b'\r' || b == b'\n')
+            .map_or(text.len(), |p| start + p);
+        let field = &text[start..stop];
+        let offset = start;
+        start = stop + 1;
+        let lead = field.iter().take_while(|&&b| blank(b)).count();
+        let field = &field[lead..];
+        if field.iter().all(|&b| blank(b)) {
+            continue;
+        }
+        let bad = |reason: String| DstReadError::Header {
+            offset: offset + lead,
+            reason,
+        };
+        if field.len() < 3 || field[2] != b':' || !field[..2].iter().all(|b| b.is_ascii_graphic()) {
+            return Err(bad(format!(
+                "expected a field `XX:value`, found {:?}",
+                String::from_utf8_lossy(&field[..field.len().min(16)])
+            )));
+        }
+        let name = String::from_utf8_lossy(&field[..2]).to_string();
+        if first && name != "LA" {
+            return Err(bad(format!(
+                "the header must start with `LA:`, found `{name}:`"
+            )));
+        }
+        first = false;
+        let raw = &field[3..];
+        if name == "LA" {
+            // Labels are free text in the wild (non-UTF-8 names, #83).
+            let s = String::from_utf8_lossy(raw);
+            out.label = Some(s.trim_matches(|c| c == ' ' || c == '\0').to_string());
+            continue;
+        }
+        if !raw
+            .iter()
+            .all(|&b| b.is_ascii() && (b.is_ascii_graphic() || blank(b) || b == b'\t'))
+        {
+            return Err(bad(format!(
+                "field {name} holds bytes that are not printable ASCII"
+            )));
+        }
+        let value = String::from_utf8_lossy(raw)
+            .trim_matches(|c| c == ' ' || c == '\0')
+            .to_string();
+        let slot = match name.as_str() {
+            "ST" => Some(&mut out.st),
+            "CO" => Some(&mut out.co),
+            "+X" => Some(&mut out.plus_x),
+            "-X" => Some(&mut out.minus_x),
+            "+Y" => Some(&mut out.plus_y),
+            "-Y" => Some(&mut out.minus_y),
+            "AX" => Some(&mut out.ax),
+            "AY" => Some(&mut out.ay),
+            "MX" => Some(&mut out.mx),
+            "MY" => Some(&mut out.my),
+            _ => None,
+        };
+        match slot {
+            Some(slot) => {
+                *slot = Some(
+                    parse_number(&value)
+                        .ok_or_else(|| bad(format!("field {name} is not a number: {value:?}")))?,
+                )
+            }
+            None => out.other.push((name, value)),
+        }
+    }
+    Ok(out)
+}
+
+/// `"+   10"`, `"-  250"`, `"     4"`, `"0"`: sign, optional spaces, digits.
+fn parse_number(s: &str) -> Option<i64> {
+    let s = s.trim();
+    let (neg, rest) = match s.as_bytes().first()? {
+        b'+' => (false, s[1..].trim_start()),
+        b'-' => (true, s[1..].trim_start()),
+        _ => (false, s),
+    };
+    if rest.is_empty() || rest.len() > 12 || !rest.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let v: i64 = rest.parse().ok()?;
+    Some(if neg { -v } else { v })
+}
+
+/// Counts of a record list as machines read it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct RecordCounts {
+    pub stitch_records: usize,
+    pub jump_records: usize,
+    pub color_changes: usize,
+    pub sequin_mode_records: usize,
+}
+
+impl DstDesign {
+    /// Record counts by command.
+    pub fn record_counts(&self) -> RecordCounts {
+        let mut c = RecordCounts::default();
+        for r in &self.records {
+            match r.command {
+                DstCommand::Stitch => c.stitch_records += 1,
+                DstCommand::Jump => c.jump_records += 1,
+                DstCommand::ColorChange => c.color_changes += 1,
+                DstCommand::SequinMode => c.sequin_mode_records += 1,
+            }
+        }
+        c
+    }
+
+    /// The needle path, in mm about the start point (the hoop centre) with
+    /// y down like the library frame: a stitch record is a stitch; a run of
+    /// jump records is one jump to its end, or one trim when it has at least
+    /// `trim_jumps` records after stitching (how machines read it); a colour
+    /// change takes the jumps after it as its move. Null jump runs that are
+    /// not trims are dropped: they move nothing.
+    pub fn needle_events(&self, trim_jumps: usize) -> Vec<NeedleEvent> {
+        let mut out = Vec::with_capacity(self.records.len());
+        let mut pos = (0i64, 0i64);
+        let mut run_start = pos;
+        let mut run = 0usize;
+        let mut color = false;
+        let mut sewing = false;
+        let at = |kind, p: (i64, i64)| NeedleEvent {
+            kind,
+            x: p.0 as f64 / 10.0,
+            y: -(p.1 as f64) / 10.0,
+        };
+        let flush = |out: &mut Vec<NeedleEvent>,
+                     pos,
+                     run_start,
+                     run: &mut usize,
+                     color: &mut bool,
+                     sewing: &mut bool| {
+            if *color {
+                out.push(at(NeedleKind::ColorChange, pos));
+                *sewing = false;
+            } else if *run >= trim_jumps.max(1) && *sewing {
+                out.push(at(NeedleKind::Trim, pos));
+                *sewing = false;
+            } else if *run > 0 && pos != run_start {
+                out.push(at(NeedleKind::Jump, pos));
+            }
+            *run = 0;
+            *color = false;
+        };
+        for r in &self.records {
+            match r.command {
+                DstCommand::Stitch => {
+                    flush(&mut out, pos, run_start, &mut run, &mut color, &mut sewing);
+                    pos = (pos.0 + r.dx as i64, pos.1 + r.dy as i64);
+                    out.push(at(NeedleKind::Stitch, pos));
+                    sewing = true;
+                }
+                DstCommand::Jump | DstCommand::SequinMode => {
+                    if run == 0 {
+                        run_start = pos;
+                    }
+                    pos = (pos.0 + r.dx as i64, pos.1 + r.dy as i64);
+                    run += 1;
+                }
+                DstCommand::ColorChange => {
+                    flush(&mut out, pos, run_start, &mut run, &mut color, &mut sewing);
+                    pos = (pos.0 + r.dx as i64, pos.1 + r.dy as i64);
+                    run_start = pos;
+                    color = true;
+                }
+            }
+        }
+        flush(&mut out, pos, run_start, &mut run, &mut color, &mut sewing);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hex(s: &str) -> Vec<u8> {
+        let s: String = s.chars().filter(|c| !c.is_whitespace()).collect();
+        (0..s.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+            .collect()
+    }
+
+    /// Every record vector of notes §1.4 (checked against pyembroidery 1.5.1).
+    const VECTORS: &[(i32, i32, &str, &str)] = &[
+        (1, 0, "010003", "010083"),
+        (-1, 0, "020003", "020083"),
+        (0, 1, "800003", "800083"),
+        (0, -1, "400003", "400083"),
+        (3, 0, "000103", ""),
+        (0, 3, "008003", ""),
+        (9, 0, "040003", ""),
+        (0, 9, "200003", ""),
+        (27, 0, "000403", ""),
+        (0, 27, "002003", ""),
+        (81, 0, "000007", "000087"),
+        (0, 81, "000023", "0000a3"),
+        (10, 0, "050003", ""),
+        (0, -10, "500003", ""),
+        (45, 20, "58a807", "58a887"),
+        (-12, 64, "a81223", "a812a3"),
+        (50, -50, "82aa17", "82aa97"),
+        (100, 0, "090407", "090487"),
+        (2, -2, "824103", "824183"),
+        (-4, 4, "828203", "828283"),
+        (0, -83, "", "804093"),
+        (0, -84, "", "004093"),
+        (121, 121, "a5a527", "a5a5a7"),
+        (-121, -121, "5a5a1b", "5a5a9b"),
+    ];
+
+    #[test]
+    fn record_vectors_encode_and_decode_byte_for_byte() {
+        for &(dx, dy, st, jp) in VECTORS {
+            for (want, cmd) in [(st, DstCommand::Stitch), (jp, DstCommand::Jump)] {
+                if want.is_empty() {
+                    continue;
+                }
+                let got = encode_record(dx, dy, cmd).unwrap();
+                assert_eq!(got.to_vec(), hex(want), "({dx}, {dy}) {cmd:?}");
+                assert_eq!(decode_displacement(got), (dx, dy));
+            }
+        }
+        assert_eq!(encode_record(122, 0, DstCommand::Stitch), None);
+        assert_eq!(encode_record(0, -122, DstCommand::Jump), None);
+    }
+
+    #[test]
+    fn every_displacement_round_trips() {
+        for dx in -121..=121 {
+            for dy in (-121..=121).step_by(11) {
+                let r = encode_record(dx, dy, DstCommand::Stitch).unwrap();
+                assert_eq!(decode_displacement(r), (dx, dy));
+                assert_eq!(r[2] & 0xC3, 0x03, "never mistaken for a jump/colour/end");
+            }
+        }
+    }
+
+    use crate::export::{ExportConfig, Format, Placement, export};
+    use crate::needle::NeedleEvent;
+
+    fn at_origin() -> ExportConfig {
+        ExportConfig {
+            placement: Placement::Origin {
+                x_mm: 0.0,
+                y_mm: 0.0,
+            },
+            ..Default::default()
+        }
+    }
+
+    fn header(fields: &[&str]) -> Vec<u8> {
+        let mut h: Vec<u8> = fields.concat().into_bytes();
+        h.push(0x1A);
+        h.resize(HEADER_LEN, b' ');
+        h
+    }
+
+    #[test]
+    fn three_stitch_file_matches_the_pyembroidery_vector() {
+        // notes §1.5: pyembroidery's (0,0), (10,0), (10,10) y-down, i.e. the
+        // last stitch 1 mm *down*. Library frame is y-down too.
+        let ev = [
+            NeedleEvent::stitch(0.0, 0.0),
+            NeedleEvent::stitch(1.0, 0.0),
+            NeedleEvent::stitch(1.0, 1.0),
+        ];
+        let out = export(&ev, Format::Dst, &at_origin()).unwrap();
+        let mut want = hex(
+            "4c413a556e7469746c656420202020202020200d53543a202020202020340d434f3a2020300d
+             2b583a20202031300d2d583a20202020300d2b593a20202031300d2d593a20202020300d4158
+             3a2b20202031300d41593a2d20202031300d4d583a2b20202020300d4d593a2b20202020300d
+             50443a2a2a2a2a2a2a0d1a",
+        );
+        assert_eq!(want.len(), 125);
+        // pyembroidery swaps +Y/-Y (notes §1.9): by DST's meaning (+y up) a
+        // design 1 mm below the start has +Y 0 and -Y 10. Patch its bytes.
+        let swapped = b"+Y:   10\r-Y:    0\r";
+        let fixed = b"+Y:    0\r-Y:   10\r";
+        let at = want
+            .windows(swapped.len())
+            .position(|w| w == swapped)
+            .unwrap();
+        want[at..at + swapped.len()].copy_from_slice(fixed);
+        want.resize(HEADER_LEN, 0x20);
+        want.extend(hex("000003 050003 500003 0000f3"));
+        assert_eq!(out.bytes.len(), 524);
+        assert_eq!(out.bytes, want);
+    }
+
+    #[test]
+    fn long_stitch_trim_colour_change_matches_the_pyembroidery_body() {
+        // notes §1.5, second vector (pyembroidery's y-down units / 10 = mm).
+        let ev = [
+            NeedleEvent::stitch(0.0, 0.0),
+            NeedleEvent::stitch(30.0, 0.0),
+            NeedleEvent::trim(30.0, 25.0),
+            NeedleEvent::stitch(30.0, 25.0),
+            NeedleEvent::stitch(31.0, 25.0),
+            NeedleEvent {
+                kind: NeedleKind::ColorChange,
+                x: 31.0,
+                y: 25.0,
+            },
+            NeedleEvent::stitch(32.0, 25.0),
+        ];
+        // A 30 mm stitch breaks the 12.1 mm limit: refused by default.
+        let refused = export(&ev, Format::Dst, &at_origin()).unwrap_err();
+        assert!(
+            refused
+                .to_string()
+                .starts_with("refused: max_stitch_mm: stitch at event 1 is 30.00 mm"),
+            "{refused}"
+        );
+        let cfg = ExportConfig {
+            allow_limit_violations: true,
+            ..at_origin()
+        };
+        let out = export(&ev, Format::Dst, &cfg).unwrap();
+        let body = hex("000003 090487 090487 090407
+             824183 828283 824183
+             804093 004093 804093
+             000003 050003
+             0000c3
+             050003 0000f3");
+        assert_eq!(out.bytes.len(), 557);
+        assert_eq!(&out.bytes[HEADER_LEN..], &body[..]);
+        // Header: ST counts every record including END (15; pyembroidery's
+        // 13 counts the 3-jump trim once, notes §1.9); +Y/-Y by DST meaning.
+        let want = header(&[
+            "LA:Untitled        \r",
+            "ST:     15\r",
+            "CO:  1\r",
+            "+X:  320\r-X:    0\r+Y:    0\r-Y:  250\r",
+            "AX:+  320\rAY:-  250\r",
+            "MX:+    0\rMY:+    0\rPD:******\r",
+        ]);
+        assert_eq!(&out.bytes[..HEADER_LEN], &want[..]);
+    }
+
+    #[test]
+    fn extents_come_from_the_real_bounds_not_their_absolute_values() {
+        // A design entirely right of and above the start: (5..10, 2..4) mm
+        // in DST orientation. abs() of bounds would give -X 50, -Y 20.
+        let cfg = at_origin();
+        let ev = [
+            NeedleEvent::stitch(5.0, -2.0),
+            NeedleEvent::stitch(10.0, -4.0),
+        ];
+        let out = export(&ev, Format::Dst, &cfg).unwrap();
+        let d = read(&out.bytes).unwrap();
+        assert_eq!(
+            (
+                d.header.plus_x,
+                d.header.minus_x,
+                d.header.plus_y,
+                d.header.minus_y
+            ),
+            (Some(100), Some(0), Some(40), Some(0))
+        );
+        // The first stitch is reached by a jump from the hoop centre, not sewn from it.
+        assert_eq!(d.records[0].command, DstCommand::Jump);
+        assert_eq!(
+            d.records[1],
+            DstRecord {
+                dx: 0,
+                dy: 0,
+                command: DstCommand::Stitch
+            }
+        );
+    }
+
+    #[test]
+    fn reader_decodes_the_vectors_and_a_third_party_style_file() {
+        // The real-world file's conventions (notes §1.8): ST counts END,
+        // bare colour changes, trailing 0x1A after END, short label, LF.
+        let mut f = header(&[
+            "LA:0.3x1 IN\r",
+            "ST:      5\r",
+            "CO:  1\r",
+            "+X:   10\n-X:    0\r",
+            "AU:someone\r",
+        ]);
+        f.extend(hex("000083 050003 0000c3 800003 0000f3 1a"));
+        let d = read(&f).unwrap();
+        assert_eq!(d.header.label.as_deref(), Some("0.3x1 IN"));
+        assert_eq!(
+            (d.header.st, d.header.co, d.header.plus_x),
+            (Some(5), Some(1), Some(10))
+        );
+        assert_eq!(
+            d.header.other,
+            vec![("AU".to_string(), "someone".to_string())]
+        );
+        assert_eq!(d.trailing_bytes, 1);
+        let c = d.record_counts();
+        assert_eq!(
+            (c.stitch_records, c.jump_records, c.color_changes),
+            (2, 1, 1)
+        );
+        let ev = d.needle_events(3);
+        assert_eq!(
+            ev,
+            vec![
+                NeedleEvent::stitch(1.0, 0.0),
+                NeedleEvent {
+                    kind: NeedleKind::ColorChange,
+                    x: 1.0,
+                    y: 0.0
+                },
+                NeedleEvent::stitch(1.0, -0.1),
+            ]
+        );
+    }
+
+    #[test]
+    fn reader_refuses_broken_files_with_a_reason() {
+        let ok = {
+            let mut f = header(&["LA:x\r"]);
+            f.extend(hex("050003 050003 0000f3"));
+            f
+        };
+        assert!(read(&ok).is_ok());
+        assert_eq!(read(&ok[..100]), Err(DstReadError::TooShort { len: 100 }));
+        // Cut inside a record and before END.
+        let e = read(&ok[..ok.len() - 4]).unwrap_err();
+        assert!(matches!(e, DstReadError::Truncated { index: 1, .. }), "{e}");
+        // Whole records but no END.
+        let e = read(&ok[..ok.len() - 3]).unwrap_err();
+        assert_eq!(e, DstReadError::MissingEnd { records: 2 });
+        // A record without its fixed bits.
+        let mut bad = ok.clone();
+        bad[HEADER_LEN + 2] = 0x00;
+        assert!(matches!(
+            read(&bad),
+            Err(DstReadError::BadRecord { index: 0, .. })
+        ));
+        // Header garbage: not fields, wrong first field, non-numeric number.
+        let mut g = ok.clone();
+        g[..12].copy_from_slice(b"hello world!");
+        let e = read(&g).unwrap_err().to_string();
+        assert!(
+            e.starts_with("DST header at byte 0: expected a field"),
+            "{e}"
+        );
+        let mut g = header(&["ST:      1\r"]);
+        g.extend(hex("0000f3"));
+        assert!(
+            read(&g)
+                .unwrap_err()
+                .to_string()
+                .contains("must start with `LA:`")
+        );
+        let mut g = header(&["LA:x\r", "ST:   abc\r"]);
+        g.extend(hex("0000f3"));
+        assert!(
+            read(&g)
+                .unwrap_err()
+                .to_string()
+                .contains("field ST is not a number")
+        );
+        let mut g = header(&["LA:x\r", "CO:\u{7f}\r"]);
+        g.extend(hex("0000f3"));
+        assert!(read(&g).is_err());
+        // A blank header is tolerated.
+        let mut blank = vec![b' '; HEADER_LEN];
+        blank.extend(hex("0000f3"));
+        assert_eq!(read(&blank).unwrap().header, DstHeader::default());
+    }
+
+    #[test]
+    fn trims_swing_toward_the_centre_at_the_hoop_edge() {
+        // A trim 0.1 mm inside the right edge of a 100 mm hoop: the standard
+        // ±0.2 mm swing would leave the hoop, so it swings inward.
+        let ev = [
+            NeedleEvent::stitch(49.9, 0.0),
+            NeedleEvent::stitch(49.9, 1.0),
+            NeedleEvent::trim(49.9, 1.0),
+        ];
+        let out = export(
+            &ev,
+            Format::Dst,
+            &ExportConfig {
+                placement: Placement::Origin {
+                    x_mm: 0.0,
+                    y_mm: 0.0,
+                },
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let d = read(&out.bytes).unwrap();
+        let mut x = 0;
+        let mut max_x = 0;
+        for r in &d.records {
+            x += r.dx;
+            max_x = max_x.max(x);
+        }
+        assert_eq!(max_x, 499);
+        assert_eq!(d.needle_events(3).last().unwrap().kind, NeedleKind::Trim);
+    }
+
+    #[test]
+    fn header_numbers_parse_with_signs_and_spaces() {
+        assert_eq!(parse_number("+   10"), Some(10));
+        assert_eq!(parse_number("-  250"), Some(-250));
+        assert_eq!(parse_number("      4"), Some(4));
+        assert_eq!(parse_number("1x"), None);
+        assert_eq!(parse_number("-"), None);
+        assert_eq!(parse_number(""), None);
+    }
+}

@@ -1,0 +1,458 @@
+//! Machine files: a needle-event list (mm, library frame) → the bytes an
+//! embroidery machine runs, with a machine-safety report, plus a DST reader.
+//!
+//! One entry point, [`export`], converts to machine units once
+//! ([`frame`]: 0.1 mm, +y up, design placed about the hoop centre, rounded
+//! absolutely), checks the result against [`MachineLimits`] ([`safety`]),
+//! refuses what breaks a limit unless the caller overrides it explicitly,
+//! and hands the machine events to one writer per [`Format`].
+//!
+//! It is NOT a planner or a path optimiser: it writes the path it is given
+//! (splitting moves that are too long for one record), never reorders, adds
+//! lock stitches or drops short stitches. It reads no files; callers pass
+//! bytes.
+
+pub mod csv;
+pub mod dst;
+pub mod exp;
+pub mod frame;
+pub mod jef;
+pub mod pes;
+pub mod render;
+pub mod safety;
+pub mod svg;
+
+pub use frame::{MachineEvent, MachineFrame, Placement};
+pub use safety::{SafetyReport, Violation};
+
+use crate::needle::{LimitError, MachineLimits, NeedleEvent};
+use serde::{Deserialize, Serialize};
+use std::str::FromStr;
+
+/// The machine-file formats written here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// Tajima DST (0.1 mm, ±121 per record).
+    Dst,
+    /// Brother PES version 1 with its PEC block (Brother machines read it natively).
+    Pes,
+    /// Melco EXP.
+    Exp,
+    /// Janome JEF.
+    Jef,
+    /// Embroidermodder's CSV dialect (absolute mm, +y up).
+    Csv,
+    /// SVG preview at true size (mm), stitches as polylines.
+    Svg,
+}
+
+impl Format {
+    /// Every format, in a stable order.
+    pub const ALL: [Format; 6] = [
+        Format::Dst,
+        Format::Pes,
+        Format::Exp,
+        Format::Jef,
+        Format::Csv,
+        Format::Svg,
+    ];
+
+    /// The file extension, without a dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Dst => "dst",
+            Format::Pes => "pes",
+            Format::Exp => "exp",
+            Format::Jef => "jef",
+            Format::Csv => "csv",
+            Format::Svg => "svg",
+        }
+    }
+
+    /// The media type to serve the file with.
+    pub fn media_type(self) -> &'static str {
+        match self {
+            Format::Dst => "application/x-dst",
+            Format::Pes => "application/x-pes",
+            Format::Exp => "application/x-exp",
+            Format::Jef => "application/x-jef",
+            Format::Csv => "text/csv",
+            Format::Svg => "image/svg+xml",
+        }
+    }
+}
+
+/// A format name that is not one of ours.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("format: unknown format {name:?}; expected one of dst, pes, exp, jef, csv, svg")]
+pub struct UnknownFormat {
+    pub name: String,
+}
+
+impl FromStr for Format {
+    type Err = UnknownFormat;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let lower = s.trim().to_ascii_lowercase();
+        Format::ALL
+            .into_iter()
+            .find(|f| f.extension() == lower)
+            .ok_or_else(|| UnknownFormat {
+                name: s.to_string(),
+            })
+    }
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.extension())
+    }
+}
+
+/// How to export.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExportConfig {
+    /// The machine's limits; a path that breaks one is refused unless
+    /// `allow_limit_violations` is set.
+    pub limits: MachineLimits,
+    /// Explicit override: write files that break a limit (the report still
+    /// lists every violation).
+    pub allow_limit_violations: bool,
+    /// Design name written into headers (`LA:` in DST, PEC): 1 to 16
+    /// printable ASCII characters; ≤ 8 is what every machine accepts (PEC
+    /// keeps only 8).
+    pub label: String,
+    /// Which library point becomes the hoop centre.
+    pub placement: Placement,
+    /// How many jumps a trim is written as in DST and JEF (machines read a
+    /// run of this many jumps after stitching as a trim).
+    pub trim_jumps: usize,
+    /// JEF header date, `YYYYMMDDhhmmss`. Fixed by default so the same input
+    /// gives the same bytes.
+    pub date: String,
+}
+
+impl Default for ExportConfig {
+    fn default() -> Self {
+        ExportConfig {
+            limits: MachineLimits::default(),
+            allow_limit_violations: false,
+            label: "Untitled".to_string(),
+            placement: Placement::CentreDesign,
+            trim_jumps: 3,
+            date: "20000101000000".to_string(),
+        }
+    }
+}
+
+/// A written machine file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Exported {
+    pub format: Format,
+    pub bytes: Vec<u8>,
+    pub report: SafetyReport,
+    /// Where the library frame sits in the machine frame.
+    pub frame: MachineFrame,
+}
+
+/// Why nothing was written.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExportError {
+    #[error("limits.{0}")]
+    Limits(#[from] LimitError),
+    #[error("events: the list is empty; there is nothing to sew")]
+    Empty,
+    #[error("events[{index}].{field}: {value} is not a finite number")]
+    NonFinite {
+        index: usize,
+        field: &'static str,
+        value: f64,
+    },
+    #[error(
+        "events[{index}]: ({x_mm:.1}, {y_mm:.1}) mm is more than {limit_mm} mm from the hoop centre, beyond what any format can address"
+    )]
+    OutOfRange {
+        index: usize,
+        x_mm: f64,
+        y_mm: f64,
+        limit_mm: f64,
+    },
+    #[error("label: {reason} (got {label:?})")]
+    Label { label: String, reason: &'static str },
+    #[error("trim_jumps: {value} is outside the allowed range 2..=10")]
+    TrimJumps { value: usize },
+    #[error("date: {value:?} is not 14 digits YYYYMMDDhhmmss")]
+    Date { value: String },
+    #[error("placement: {field} is {value}, expected a finite number{extra}")]
+    Placement {
+        field: &'static str,
+        value: f64,
+        extra: &'static str,
+    },
+    #[error("refused: {first}{more} (set allow_limit_violations to write it anyway)")]
+    Refused {
+        first: Violation,
+        more: String,
+        report: Box<SafetyReport>,
+    },
+    #[error("{format}: {reason}")]
+    Format { format: Format, reason: String },
+}
+
+/// The checked machine events of a path, ready for any writer.
+struct Prepared {
+    machine: Vec<MachineEvent>,
+    frame: MachineFrame,
+    report: SafetyReport,
+}
+
+fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, ExportError> {
+    cfg.limits.validate()?;
+    if !(2..=10).contains(&cfg.trim_jumps) {
+        return Err(ExportError::TrimJumps {
+            value: cfg.trim_jumps,
+        });
+    }
+    let label = &cfg.label;
+    if label.is_empty() || label.len() > 16 {
+        return Err(ExportError::Label {
+            label: label.clone(),
+            reason: "must be 1 to 16 characters",
+        });
+    }
+    if !label.bytes().all(|b| b.is_ascii_graphic() || b == b' ') {
+        return Err(ExportError::Label {
+            label: label.clone(),
+            reason: "must be printable ASCII",
+        });
+    }
+    if cfg.date.len() != 14 || !cfg.date.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(ExportError::Date {
+            value: cfg.date.clone(),
+        });
+    }
+    match cfg.placement {
+        Placement::CentreDesign => {}
+        Placement::CentreFabric {
+            width_mm,
+            height_mm,
+        } => {
+            for (field, value) in [("width_mm", width_mm), ("height_mm", height_mm)] {
+                if !value.is_finite() || value <= 0.0 {
+                    return Err(ExportError::Placement {
+                        field,
+                        value,
+                        extra: " > 0",
+                    });
+                }
+            }
+        }
+        Placement::Origin { x_mm, y_mm } => {
+            for (field, value) in [("x_mm", x_mm), ("y_mm", y_mm)] {
+                if !value.is_finite() {
+                    return Err(ExportError::Placement {
+                        field,
+                        value,
+                        extra: "",
+                    });
+                }
+            }
+        }
+    }
+    if events.is_empty() {
+        return Err(ExportError::Empty);
+    }
+    for (index, e) in events.iter().enumerate() {
+        for (field, value) in [("x", e.x), ("y", e.y)] {
+            if !value.is_finite() {
+                return Err(ExportError::NonFinite {
+                    index,
+                    field,
+                    value,
+                });
+            }
+        }
+    }
+    let frame = MachineFrame::for_events(cfg.placement, events);
+    let limit = frame::MAX_ABS_UNITS as f64;
+    for (index, e) in events.iter().enumerate() {
+        let (x, y) = frame.to_machine_f64(e.x, e.y);
+        if x.abs() > limit || y.abs() > limit {
+            return Err(ExportError::OutOfRange {
+                index,
+                x_mm: x / frame::UNITS_PER_MM,
+                y_mm: y / frame::UNITS_PER_MM,
+                limit_mm: limit / frame::UNITS_PER_MM,
+            });
+        }
+    }
+    let machine = frame::to_machine(events, &frame);
+    let report = safety::report(&machine, &cfg.limits, cfg.trim_jumps);
+    Ok(Prepared {
+        machine,
+        frame,
+        report,
+    })
+}
+
+/// The safety report of a path as `export` would place it, without writing
+/// anything. Errors are the input errors `export` would give.
+pub fn safety_report(
+    events: &[NeedleEvent],
+    cfg: &ExportConfig,
+) -> Result<SafetyReport, ExportError> {
+    prepare(events, cfg).map(|p| p.report)
+}
+
+/// Write `events` as a `format` file. A path that breaks a machine limit
+/// (too long or too short stitches, too many penetrations in one hole, not
+/// inside the hoop) is refused with [`ExportError::Refused`] naming the
+/// limit, unless `cfg.allow_limit_violations` is set.
+pub fn export(
+    events: &[NeedleEvent],
+    format: Format,
+    cfg: &ExportConfig,
+) -> Result<Exported, ExportError> {
+    let p = prepare(events, cfg)?;
+    if !cfg.allow_limit_violations && !p.report.violations.is_empty() {
+        let n = p.report.violations.len();
+        return Err(ExportError::Refused {
+            first: p.report.violations[0].clone(),
+            more: if n > 1 {
+                format!(" and {} more violation(s)", n - 1)
+            } else {
+                String::new()
+            },
+            report: Box::new(p.report),
+        });
+    }
+    let hoop_half = (
+        (cfg.limits.hoop_width_mm * 5.0).floor() as i32,
+        (cfg.limits.hoop_height_mm * 5.0).floor() as i32,
+    );
+    let fail = |reason: String| ExportError::Format { format, reason };
+    let bytes = match format {
+        Format::Dst => dst::write(
+            &p.machine,
+            &dst::WriteOptions {
+                label: &cfg.label,
+                trim_jumps: cfg.trim_jumps,
+                hoop_half,
+            },
+        )
+        .map_err(|e| fail(e.to_string()))?,
+        Format::Exp => exp::write(&p.machine, cfg.trim_jumps),
+        Format::Jef => jef::write(&p.machine, cfg.trim_jumps, &cfg.date).map_err(fail)?,
+        Format::Pes => pes::write(&p.machine, &cfg.label).map_err(fail)?,
+        Format::Csv => csv::write(&p.machine),
+        Format::Svg => svg::write(&p.machine, &cfg.label),
+    };
+    Ok(Exported {
+        format,
+        bytes,
+        report: p.report,
+        frame: p.frame,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_parse_and_name_themselves() {
+        for f in Format::ALL {
+            assert_eq!(f.extension().parse::<Format>().unwrap(), f);
+            assert_eq!(f.to_string().to_uppercase().parse::<Format>().unwrap(), f);
+        }
+        let e = "stl".parse::<Format>().unwrap_err();
+        assert!(e.to_string().starts_with("format: unknown format \"stl\""));
+        assert_eq!(Format::Svg.media_type(), "image/svg+xml");
+    }
+
+    #[test]
+    fn bad_input_is_refused_with_the_field_named() {
+        let cfg = ExportConfig::default();
+        let nan = [NeedleEvent::stitch(1.0, f64::NAN)];
+        let e = export(&nan, Format::Dst, &cfg).unwrap_err();
+        assert_eq!(e.to_string(), "events[0].y: NaN is not a finite number");
+        assert_eq!(
+            export(&[], Format::Dst, &cfg).unwrap_err(),
+            ExportError::Empty
+        );
+        let ok = [NeedleEvent::stitch(1.0, 1.0)];
+        let bad_label = ExportConfig {
+            label: "dé".into(),
+            ..Default::default()
+        };
+        assert!(
+            export(&ok, Format::Dst, &bad_label)
+                .unwrap_err()
+                .to_string()
+                .starts_with("label:")
+        );
+        let bad_limits = ExportConfig {
+            limits: MachineLimits {
+                hoop_width_mm: -1.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        assert!(
+            export(&ok, Format::Dst, &bad_limits)
+                .unwrap_err()
+                .to_string()
+                .starts_with("limits.hoop_width_mm: -1")
+        );
+        let far = [
+            NeedleEvent::stitch(0.0, 0.0),
+            NeedleEvent::jump(5000.0, 0.0),
+        ];
+        let e = export(
+            &far,
+            Format::Dst,
+            &ExportConfig {
+                allow_limit_violations: true,
+                placement: Placement::Origin { x_mm: 0.0, y_mm: 0.0 },
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, ExportError::OutOfRange { index: 1, .. }), "{e}");
+    }
+
+    #[test]
+    fn a_design_larger_than_the_hoop_is_refused_unless_overridden() {
+        // 110 mm wide: outside a 100 mm hoop whatever the placement.
+        let mut ev = vec![NeedleEvent::stitch(0.0, 0.0)];
+        for i in 1..=11 {
+            ev.push(NeedleEvent::stitch(10.0 * i as f64, 0.0));
+        }
+        let e = export(&ev, Format::Dst, &ExportConfig::default()).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("refused: hoop_width_mm: the design spans -55.0..55.0 mm"),
+            "{e}"
+        );
+        let over = ExportConfig {
+            allow_limit_violations: true,
+            ..Default::default()
+        };
+        let out = export(&ev, Format::Dst, &over).unwrap();
+        assert!(!out.report.fits_hoop);
+        let big_hoop = ExportConfig {
+            limits: MachineLimits {
+                hoop_width_mm: 130.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        assert!(
+            export(&ev, Format::Dst, &big_hoop)
+                .unwrap()
+                .report
+                .fits_hoop
+        );
+    }
+}

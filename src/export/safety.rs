@@ -1,0 +1,410 @@
+//! The machine-safety report of a needle path: what a machine operator
+//! checks before running a file, computed on the positions the machine will
+//! actually sew (rounded machine units, after placement in the hoop).
+//!
+//! It is NOT a fixer: it measures and lists violations of
+//! [`MachineLimits`]; refusing or overriding is `export`'s decision.
+
+use super::frame::{MachineEvent, UNITS_PER_MM, split_count};
+use crate::needle::{MachineLimits, NeedleKind};
+use serde::Serialize;
+
+/// Statistics and limit violations of one needle path.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SafetyReport {
+    /// Stitch events (needle penetrations).
+    pub stitches: usize,
+    /// Jump events (travel without cutting).
+    pub jumps: usize,
+    /// Trim events.
+    pub trims: usize,
+    /// Colour changes.
+    pub color_changes: usize,
+    /// Stitches (a stitch following a stitch) shorter than `min_stitch_mm`.
+    pub short_stitches: usize,
+    /// Shortest stitch in mm, if there is any stitch following a stitch.
+    pub shortest_stitch_mm: Option<f64>,
+    /// Longest stitch in mm (0 when there is none).
+    pub longest_stitch_mm: f64,
+    /// Longest single jump event in mm.
+    pub longest_jump_mm: f64,
+    /// Runs of jumps after stitching long enough that DST machines read
+    /// them as a trim (`trim_jumps` records or more).
+    pub jump_runs_read_as_trims: usize,
+    /// Most penetrations within `hole_radius_mm` of one stitch.
+    pub max_penetrations: u32,
+    /// Where that happens, machine mm about the hoop centre (+y up).
+    pub max_penetrations_at_mm: Option<(f64, f64)>,
+    /// Bounding box of every event, machine mm about the hoop centre (+y
+    /// up): min x, min y, max x, max y. Zero for an empty path.
+    pub bounds_mm: [f64; 4],
+    /// Design width and height in mm.
+    pub design_size_mm: (f64, f64),
+    /// Hoop width and height in mm.
+    pub hoop_mm: (f64, f64),
+    /// Whether every event lies inside the hoop.
+    pub fits_hoop: bool,
+    /// Every broken limit.
+    pub violations: Vec<Violation>,
+}
+
+/// One broken machine limit; the message names the limit and the value.
+#[derive(Debug, Clone, PartialEq, Serialize, thiserror::Error)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Violation {
+    #[error(
+        "max_stitch_mm: stitch at event {index} is {length_mm:.2} mm long, the limit is {limit_mm} mm"
+    )]
+    StitchTooLong {
+        index: usize,
+        length_mm: f64,
+        limit_mm: f64,
+    },
+    #[error(
+        "min_stitch_mm: {count} stitches are shorter than {limit_mm} mm (the first at event {first_index}, shortest {shortest_mm:.2} mm)"
+    )]
+    StitchTooShort {
+        count: usize,
+        first_index: usize,
+        shortest_mm: f64,
+        limit_mm: f64,
+    },
+    #[error(
+        "max_penetrations: {count} penetrations within {radius_mm} mm of ({x_mm:.1}, {y_mm:.1}) mm, the limit is {limit}"
+    )]
+    TooManyPenetrations {
+        count: u32,
+        limit: u32,
+        radius_mm: f64,
+        x_mm: f64,
+        y_mm: f64,
+    },
+    #[error(
+        "{field}: the design spans {min_mm:.1}..{max_mm:.1} mm about the hoop centre, outside the hoop's ±{half_mm} mm"
+    )]
+    OutsideHoop {
+        field: &'static str,
+        min_mm: f64,
+        max_mm: f64,
+        half_mm: f64,
+    },
+}
+
+/// DST's per-record displacement limit, used to count jump records.
+const DST_MAX: i32 = 121;
+
+pub(crate) fn report(
+    events: &[MachineEvent],
+    limits: &MachineLimits,
+    trim_jumps: usize,
+) -> SafetyReport {
+    let mut r = SafetyReport {
+        stitches: 0,
+        jumps: 0,
+        trims: 0,
+        color_changes: 0,
+        short_stitches: 0,
+        shortest_stitch_mm: None,
+        longest_stitch_mm: 0.0,
+        longest_jump_mm: 0.0,
+        jump_runs_read_as_trims: 0,
+        max_penetrations: 0,
+        max_penetrations_at_mm: None,
+        bounds_mm: [0.0; 4],
+        design_size_mm: (0.0, 0.0),
+        hoop_mm: (limits.hoop_width_mm, limits.hoop_height_mm),
+        fits_hoop: true,
+        violations: Vec::new(),
+    };
+    let mut first_short = None;
+    let mut longest_index = 0;
+    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+    let mut prev: (i32, i32) = (0, 0);
+    let mut prev_kind: Option<NeedleKind> = None;
+    let mut stitched = false;
+    let mut run_records = 0usize;
+    for (i, e) in events.iter().enumerate() {
+        x0 = x0.min(e.x);
+        y0 = y0.min(e.y);
+        x1 = x1.max(e.x);
+        y1 = y1.max(e.y);
+        let len_mm = (((e.x - prev.0) as f64).hypot((e.y - prev.1) as f64)) / UNITS_PER_MM;
+        if e.kind != NeedleKind::Jump {
+            close_run(&mut r, &mut run_records, stitched, trim_jumps);
+        }
+        match e.kind {
+            NeedleKind::Stitch => {
+                r.stitches += 1;
+                if prev_kind == Some(NeedleKind::Stitch) {
+                    if len_mm > r.longest_stitch_mm {
+                        r.longest_stitch_mm = len_mm;
+                        longest_index = i;
+                    }
+                    r.shortest_stitch_mm =
+                        Some(r.shortest_stitch_mm.map_or(len_mm, |s: f64| s.min(len_mm)));
+                    if len_mm < limits.min_stitch_mm {
+                        r.short_stitches += 1;
+                        first_short.get_or_insert(i);
+                    }
+                }
+                stitched = true;
+            }
+            NeedleKind::Jump => {
+                r.jumps += 1;
+                r.longest_jump_mm = r.longest_jump_mm.max(len_mm);
+                run_records += split_count(prev, (e.x, e.y), DST_MAX);
+            }
+            NeedleKind::Trim => {
+                r.trims += 1;
+                stitched = false;
+            }
+            NeedleKind::ColorChange => {
+                r.color_changes += 1;
+                stitched = false;
+            }
+        }
+        prev = (e.x, e.y);
+        prev_kind = Some(e.kind);
+    }
+    close_run(&mut r, &mut run_records, stitched, trim_jumps);
+
+    if !events.is_empty() {
+        let u = UNITS_PER_MM;
+        r.bounds_mm = [x0 as f64 / u, y0 as f64 / u, x1 as f64 / u, y1 as f64 / u];
+        r.design_size_mm = ((x1 - x0) as f64 / u, (y1 - y0) as f64 / u);
+    }
+    if r.longest_stitch_mm > limits.max_stitch_mm {
+        r.violations.push(Violation::StitchTooLong {
+            index: longest_index,
+            length_mm: r.longest_stitch_mm,
+            limit_mm: limits.max_stitch_mm,
+        });
+    }
+    if let Some(first_index) = first_short {
+        r.violations.push(Violation::StitchTooShort {
+            count: r.short_stitches,
+            first_index,
+            shortest_mm: r.shortest_stitch_mm.unwrap_or(0.0),
+            limit_mm: limits.min_stitch_mm,
+        });
+    }
+    let (count, at) = max_penetrations(events, limits.hole_radius_mm);
+    r.max_penetrations = count;
+    r.max_penetrations_at_mm = at.map(|(x, y)| (x as f64 / UNITS_PER_MM, y as f64 / UNITS_PER_MM));
+    if count > limits.max_penetrations {
+        let (x_mm, y_mm) = r.max_penetrations_at_mm.unwrap_or((0.0, 0.0));
+        r.violations.push(Violation::TooManyPenetrations {
+            count,
+            limit: limits.max_penetrations,
+            radius_mm: limits.hole_radius_mm,
+            x_mm,
+            y_mm,
+        });
+    }
+    let [bx0, by0, bx1, by1] = r.bounds_mm;
+    let (hw, hh) = (0.5 * limits.hoop_width_mm, 0.5 * limits.hoop_height_mm);
+    // A small tolerance: rounding to 0.1 mm must not push a design that was
+    // planned edge to edge out of the hoop.
+    let eps = 0.5 / UNITS_PER_MM;
+    if !events.is_empty() && (bx0 < -hw - eps || bx1 > hw + eps) {
+        r.fits_hoop = false;
+        r.violations.push(Violation::OutsideHoop {
+            field: "hoop_width_mm",
+            min_mm: bx0,
+            max_mm: bx1,
+            half_mm: hw,
+        });
+    }
+    if !events.is_empty() && (by0 < -hh - eps || by1 > hh + eps) {
+        r.fits_hoop = false;
+        r.violations.push(Violation::OutsideHoop {
+            field: "hoop_height_mm",
+            min_mm: by0,
+            max_mm: by1,
+            half_mm: hh,
+        });
+    }
+    r
+}
+
+fn close_run(r: &mut SafetyReport, run_records: &mut usize, stitched: bool, trim_jumps: usize) {
+    if stitched && *run_records >= trim_jumps {
+        r.jump_runs_read_as_trims += 1;
+    }
+    *run_records = 0;
+}
+
+/// Most stitch positions within `radius_mm` of one stitch position
+/// (itself included), and that position. Grid hashing with cells of the
+/// radius: each point is compared with the 3 × 3 cells around it.
+fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i32, i32)>) {
+    let pts: Vec<(i32, i32)> = events
+        .iter()
+        .filter(|e| e.kind == NeedleKind::Stitch)
+        .map(|e| (e.x, e.y))
+        .collect();
+    if pts.is_empty() {
+        return (0, None);
+    }
+    let r = radius_mm * UNITS_PER_MM;
+    let r2 = r * r;
+    let cell = r.max(1.0);
+    let key = |p: (i32, i32)| {
+        (
+            (p.0 as f64 / cell).floor() as i64,
+            (p.1 as f64 / cell).floor() as i64,
+        )
+    };
+    let mut sorted: Vec<((i64, i64), (i32, i32))> = pts.iter().map(|&p| (key(p), p)).collect();
+    sorted.sort_unstable();
+    let mut best = (0u32, None);
+    // Many stitches share a position; count each distinct position once.
+    let mut i = 0;
+    while i < sorted.len() {
+        let p = sorted[i].1;
+        let (kx, ky) = sorted[i].0;
+        let mut count = 0u32;
+        for cx in kx - 1..=kx + 1 {
+            for cy in ky - 1..=ky + 1 {
+                let lo = sorted.partition_point(|s| s.0 < (cx, cy));
+                for s in sorted[lo..].iter().take_while(|s| s.0 == (cx, cy)) {
+                    let dx = (s.1.0 - p.0) as f64;
+                    let dy = (s.1.1 - p.1) as f64;
+                    if dx * dx + dy * dy <= r2 {
+                        count += 1;
+                    }
+                }
+            }
+        }
+        if count > best.0 {
+            best = (count, Some(p));
+        }
+        let mut j = i + 1;
+        while j < sorted.len() && sorted[j].1 == p {
+            j += 1;
+        }
+        i = j;
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ev(kind: NeedleKind, x: i32, y: i32) -> MachineEvent {
+        MachineEvent { kind, x, y }
+    }
+
+    #[test]
+    fn stitch_lengths_counts_and_bounds() {
+        use NeedleKind::*;
+        let events = [
+            ev(Jump, -100, 0),
+            ev(Stitch, -100, 0),
+            ev(Stitch, -70, 40), // 5 mm
+            ev(Stitch, -68, 40), // 0.2 mm: short
+            ev(Trim, 100, 100),
+            ev(Stitch, 130, 100), // after a trim: not a stitch length
+            ev(ColorChange, 130, 100),
+        ];
+        let r = report(&events, &MachineLimits::default(), 3);
+        assert_eq!(
+            (r.stitches, r.jumps, r.trims, r.color_changes),
+            (4, 1, 1, 1)
+        );
+        assert!((r.longest_stitch_mm - 5.0).abs() < 1e-12);
+        assert_eq!(r.shortest_stitch_mm, Some(0.2));
+        assert_eq!(r.short_stitches, 1);
+        assert_eq!(r.bounds_mm, [-10.0, 0.0, 13.0, 10.0]);
+        assert_eq!(r.design_size_mm, (23.0, 10.0));
+        assert!(r.fits_hoop);
+        assert_eq!(r.violations.len(), 1);
+        assert!(
+            r.violations[0]
+                .to_string()
+                .starts_with("min_stitch_mm: 1 stitches")
+        );
+    }
+
+    #[test]
+    fn hoop_and_long_stitch_violations_name_their_limit() {
+        use NeedleKind::*;
+        let events = [ev(Stitch, 0, 0), ev(Stitch, 130, 0), ev(Stitch, 130, -600)];
+        let r = report(&events, &MachineLimits::default(), 3);
+        assert!(!r.fits_hoop);
+        let text: Vec<String> = r.violations.iter().map(|v| v.to_string()).collect();
+        assert!(
+            text[0].starts_with("max_stitch_mm: stitch at event 2 is 60.00 mm"),
+            "{text:?}"
+        );
+        assert!(
+            text.iter().any(|t| t.starts_with("hoop_height_mm:")),
+            "{text:?}"
+        );
+        assert!(
+            !text.iter().any(|t| t.starts_with("hoop_width_mm:")),
+            "{text:?}"
+        );
+    }
+
+    #[test]
+    fn penetrations_count_stitches_in_one_hole() {
+        use NeedleKind::*;
+        // 9 penetrations at (0, 0) and 9 at (5 mm, 0); one more at 0.3 mm
+        // (the radius is inclusive) and one at 0.4 mm from (0, 0).
+        let mut events = vec![];
+        for _ in 0..9 {
+            events.push(ev(Stitch, 0, 0));
+            events.push(ev(Stitch, 50, 0));
+        }
+        events.push(ev(Stitch, 3, 0));
+        events.push(ev(Stitch, -4, 0));
+        let r = report(&events, &MachineLimits::default(), 3);
+        // (0, 0) and (0.3 mm, 0) each see the 9 and each other; (-0.4 mm, 0) does not count.
+        assert_eq!(r.max_penetrations, 10);
+        assert!(matches!(r.max_penetrations_at_mm, Some((x, 0.0)) if x == 0.0 || x == 0.3));
+        assert!(matches!(
+            r.violations.last(),
+            Some(Violation::TooManyPenetrations {
+                count: 10,
+                limit: 8,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn long_jump_runs_after_stitching_are_flagged_as_trims() {
+        use NeedleKind::*;
+        // 40 mm = 400 units = 4 DST records after stitching: a machine trims.
+        let events = [ev(Stitch, 0, 0), ev(Jump, 400, 0), ev(Stitch, 400, 0)];
+        assert_eq!(
+            report(&events, &MachineLimits::default(), 3).jump_runs_read_as_trims,
+            1
+        );
+        // Two jump events of 2 records each form one run of 4.
+        let events = [
+            ev(Stitch, 0, 0),
+            ev(Jump, 200, 0),
+            ev(Jump, 400, 0),
+            ev(Stitch, 400, 0),
+        ];
+        assert_eq!(
+            report(&events, &MachineLimits::default(), 3).jump_runs_read_as_trims,
+            1
+        );
+        // Before any stitching there is no thread to cut.
+        let events = [ev(Jump, 400, 0), ev(Stitch, 400, 0)];
+        assert_eq!(
+            report(&events, &MachineLimits::default(), 3).jump_runs_read_as_trims,
+            0
+        );
+        // 20 mm: 2 records, sewn through.
+        let events = [ev(Stitch, 0, 0), ev(Jump, 200, 0), ev(Stitch, 200, 0)];
+        assert_eq!(
+            report(&events, &MachineLimits::default(), 3).jump_runs_read_as_trims,
+            0
+        );
+    }
+}
