@@ -9,6 +9,8 @@
 // that land with their stages.
 #![allow(dead_code)]
 
+mod export;
+mod inspect;
 mod maps;
 mod sample;
 mod serve;
@@ -37,6 +39,10 @@ enum Command {
     Sample(sample::SampleArgs),
     /// Run the HTTP service (plans over REST, OpenAPI at /docs).
     Serve(serve::ServeArgs),
+    /// Write a plan's needle path as a machine file (DST, PES, EXP, JEF, CSV, SVG).
+    Export(export::ExportArgs),
+    /// Read any DST file and print its statistics; optionally render it to PNG.
+    Inspect(inspect::InspectArgs),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -63,6 +69,8 @@ pub fn run() -> ExitCode {
         Command::Maps(cmd) => maps::run(cmd),
         Command::Sample(args) => sample::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Export(args) => export::run(args),
+        Command::Inspect(args) => inspect::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -498,24 +498,37 @@ impl DstDesign {
     }
 
     /// The needle path, in mm about the start point (the hoop centre) with
-    /// y down like the library frame: a stitch record is a stitch; a run of
-    /// jump records is one jump to its end, or one trim when it has at least
-    /// `trim_jumps` records after stitching (how machines read it); a colour
-    /// change takes the jumps after it as its move. Null jump runs that are
-    /// not trims are dropped: they move nothing.
+    /// y down like the library frame; see [`DstDesign::machine_events`].
     pub fn needle_events(&self, trim_jumps: usize) -> Vec<NeedleEvent> {
+        self.machine_events(trim_jumps)
+            .iter()
+            .map(|e| NeedleEvent {
+                kind: e.kind,
+                x: e.x as f64 / 10.0,
+                y: -(e.y as f64) / 10.0,
+            })
+            .collect()
+    }
+
+    /// The needle path in machine units about the start point (+y up): a
+    /// stitch record is a stitch; a run of jump records is one jump to its
+    /// end, or one trim when it has at least `trim_jumps` records after
+    /// stitching (how machines read it); a colour change takes the jumps
+    /// after it as its move. Null jump runs that are not trims are dropped:
+    /// they move nothing. Positions beyond ±2^31 units saturate.
+    pub fn machine_events(&self, trim_jumps: usize) -> Vec<MachineEvent> {
         let mut out = Vec::with_capacity(self.records.len());
         let mut pos = (0i64, 0i64);
         let mut run_start = pos;
         let mut run = 0usize;
         let mut color = false;
         let mut sewing = false;
-        let at = |kind, p: (i64, i64)| NeedleEvent {
+        let at = |kind, p: (i64, i64)| MachineEvent {
             kind,
-            x: p.0 as f64 / 10.0,
-            y: -(p.1 as f64) / 10.0,
+            x: p.0.clamp(i32::MIN as i64, i32::MAX as i64) as i32,
+            y: p.1.clamp(i32::MIN as i64, i32::MAX as i64) as i32,
         };
-        let flush = |out: &mut Vec<NeedleEvent>,
+        let flush = |out: &mut Vec<MachineEvent>,
                      pos,
                      run_start,
                      run: &mut usize,
@@ -558,6 +571,75 @@ impl DstDesign {
         }
         flush(&mut out, pos, run_start, &mut run, &mut color, &mut sewing);
         out
+    }
+
+    /// Where the header disagrees with the records (a user's check of a
+    /// file from anywhere). Conventions differ between writers (notes
+    /// §1.9), so these are findings, not errors.
+    pub fn header_findings(&self) -> Vec<String> {
+        let mut f = Vec::new();
+        let h = &self.header;
+        let c = self.record_counts();
+        let with_end = self.records.len() as i64 + 1;
+        if let Some(st) = h.st
+            && st != with_end
+        {
+            f.push(format!(
+                "ST says {st}, the file has {with_end} records including END"
+            ));
+        }
+        if let Some(co) = h.co
+            && co != c.color_changes as i64
+        {
+            f.push(format!(
+                "CO says {co}, the file has {} colour changes",
+                c.color_changes
+            ));
+        }
+        // Extents of the needle path's positions (a trim's swing is not
+        // part of the design), from the start point.
+        let (mut px, mut mx, mut py, mut my) = (0i64, 0i64, 0i64, 0i64);
+        for e in self.machine_events(3) {
+            let (x, y) = (e.x as i64, e.y as i64);
+            px = px.max(x);
+            mx = mx.max(-x);
+            py = py.max(y);
+            my = my.max(-y);
+        }
+        let (mut x, mut y) = (0i64, 0i64);
+        for r in &self.records {
+            x += r.dx as i64;
+            y += r.dy as i64;
+        }
+        let (hpx, hmx, hpy, hmy) = (h.plus_x, h.minus_x, h.plus_y, h.minus_y);
+        if hpy == Some(my) && hmy == Some(py) && py != my {
+            f.push(format!(
+                "+Y/-Y are swapped (+Y {}, -Y {}; the records reach {py} up and {my} down)",
+                hpy.unwrap_or(0),
+                hmy.unwrap_or(0)
+            ));
+        } else {
+            for (name, claimed, real) in [
+                ("+X", hpx, px),
+                ("-X", hmx, mx),
+                ("+Y", hpy, py),
+                ("-Y", hmy, my),
+            ] {
+                if let Some(v) = claimed
+                    && v != real
+                {
+                    f.push(format!("{name} says {v}, the records reach {real}"));
+                }
+            }
+        }
+        for (name, claimed, real) in [("AX", h.ax, x), ("AY", h.ay, y)] {
+            if let Some(v) = claimed
+                && v != real
+            {
+                f.push(format!("{name} says {v}, the records end at {real}"));
+            }
+        }
+        f
     }
 }
 

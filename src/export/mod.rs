@@ -414,7 +414,10 @@ mod tests {
             Format::Dst,
             &ExportConfig {
                 allow_limit_violations: true,
-                placement: Placement::Origin { x_mm: 0.0, y_mm: 0.0 },
+                placement: Placement::Origin {
+                    x_mm: 0.0,
+                    y_mm: 0.0,
+                },
                 ..Default::default()
             },
         )

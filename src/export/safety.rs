@@ -93,11 +93,9 @@ pub enum Violation {
 /// DST's per-record displacement limit, used to count jump records.
 const DST_MAX: i32 = 121;
 
-pub(crate) fn report(
-    events: &[MachineEvent],
-    limits: &MachineLimits,
-    trim_jumps: usize,
-) -> SafetyReport {
+/// The report of machine events (e.g. read from a file): `trim_jumps` is
+/// the jump-run length a machine reads as a trim.
+pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize) -> SafetyReport {
     let mut r = SafetyReport {
         stitches: 0,
         jumps: 0,

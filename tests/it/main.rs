@@ -10,4 +10,6 @@ mod cli_sample;
 mod design_cma;
 mod jobs_core;
 mod jobs_support;
+mod export_cli;
+mod export_oracle;
 mod support;

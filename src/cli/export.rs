@@ -1,0 +1,206 @@
+//! `anistitch export PLAN.json --format dst|pes|exp|jef|csv|svg --out FILE`:
+//! write a plan's needle path as a machine file and print its safety report.
+//!
+//! Only argument handling, file I/O and printing live here; the conversion
+//! is `anistitch::export`.
+
+use super::{CliError, CliResult, read_input, write_output};
+use anistitch::export::{ExportConfig, ExportError, Format, Placement, SafetyReport, export};
+use anistitch::{MachineLimits, NeedleEvent};
+use clap::Args;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct ExportArgs {
+    /// The plan (plan.json written by `anistitch plan`).
+    pub plan: PathBuf,
+    /// dst, pes, exp, jef, csv or svg.
+    #[arg(long)]
+    pub format: String,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub machine: MachineArgs,
+}
+
+/// Machine options shared by `export` and `plan --dst`.
+#[derive(Args, Clone)]
+pub struct MachineArgs {
+    /// Design name in the file header (default: the output file's name, up to 8 characters).
+    #[arg(long)]
+    pub label: Option<String>,
+    /// Hoop WIDTHxHEIGHT in mm; the design is centred in it.
+    #[arg(long, default_value = "100x100")]
+    pub hoop: String,
+    /// Longest stitch the machine makes, mm.
+    #[arg(long, default_value_t = MachineLimits::default().max_stitch_mm)]
+    pub max_stitch_mm: f64,
+    /// Shortest stitch allowed, mm.
+    #[arg(long, default_value_t = MachineLimits::default().min_stitch_mm)]
+    pub min_stitch_mm: f64,
+    /// Most penetrations allowed in one hole.
+    #[arg(long, default_value_t = MachineLimits::default().max_penetrations)]
+    pub max_penetrations: u32,
+    /// What goes to the hoop centre: `fabric` (the fabric's centre) or `design` (the design's).
+    #[arg(long, default_value = "fabric")]
+    pub centre: String,
+    /// Write the file even if it breaks a machine limit (the report lists them).
+    #[arg(long)]
+    pub allow_limit_violations: bool,
+}
+
+impl MachineArgs {
+    /// The export configuration for a fabric of `fabric_mm` written to `out`.
+    pub fn config(
+        &self,
+        fabric_mm: Option<(f64, f64)>,
+        out: &Path,
+    ) -> Result<ExportConfig, CliError> {
+        let (hoop_width_mm, hoop_height_mm) = super::inspect::parse_hoop("--hoop", &self.hoop)?;
+        let limits = MachineLimits {
+            max_stitch_mm: self.max_stitch_mm,
+            min_stitch_mm: self.min_stitch_mm,
+            max_penetrations: self.max_penetrations,
+            hoop_width_mm,
+            hoop_height_mm,
+            ..Default::default()
+        };
+        limits.validate().map_err(|e| {
+            let arg = match e.field {
+                "max_stitch_mm" => "--max-stitch-mm",
+                "min_stitch_mm" => "--min-stitch-mm",
+                "max_penetrations" => "--max-penetrations",
+                _ => "--hoop",
+            };
+            CliError::new(arg, e)
+        })?;
+        let placement = match (self.centre.as_str(), fabric_mm) {
+            ("fabric", Some((width_mm, height_mm))) => Placement::CentreFabric {
+                width_mm,
+                height_mm,
+            },
+            ("fabric", None) | ("design", _) => Placement::CentreDesign,
+            (other, _) => {
+                return Err(CliError::new(
+                    "--centre",
+                    format!("{other:?} is not `fabric` or `design`"),
+                ));
+            }
+        };
+        let label = match &self.label {
+            Some(l) => l.clone(),
+            None => default_label(out),
+        };
+        Ok(ExportConfig {
+            limits,
+            allow_limit_violations: self.allow_limit_violations,
+            label,
+            placement,
+            ..Default::default()
+        })
+    }
+}
+
+/// The output file's stem as a header-safe label: printable ASCII, ≤ 8.
+fn default_label(out: &Path) -> String {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let label: String = stem
+        .chars()
+        .filter(|c| c.is_ascii_graphic() || *c == ' ')
+        .take(8)
+        .collect();
+    if label.trim().is_empty() {
+        "Untitled".to_string()
+    } else {
+        label
+    }
+}
+
+/// Map an export error to the argument it is about.
+pub fn export_error(e: ExportError, input_arg: &str) -> CliError {
+    let arg = match &e {
+        ExportError::Label { .. } => "--label",
+        ExportError::Limits(_) => "--hoop",
+        ExportError::Refused { .. } => "--allow-limit-violations",
+        ExportError::Format { .. } => "--format",
+        _ => input_arg,
+    };
+    CliError::new(arg, e)
+}
+
+/// The part of plan.json this command needs.
+#[derive(Deserialize)]
+struct PlanFile {
+    version: u32,
+    #[serde(default)]
+    fabric_mm: Option<FabricMm>,
+    needle_events: Vec<NeedleEvent>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum FabricMm {
+    Object { width: f64, height: f64 },
+    Pair([f64; 2]),
+}
+
+/// plan.json versions this reader understands.
+const PLAN_VERSIONS: [u32; 1] = [1];
+
+pub fn run(a: ExportArgs) -> CliResult {
+    let format: Format = a.format.parse().map_err(|e| CliError::new("--format", e))?;
+    let bytes = read_input("PLAN", &a.plan)?;
+    let plan: PlanFile = serde_json::from_slice(&bytes).map_err(|e| {
+        CliError::new(
+            "PLAN",
+            format!("{} is not a plan.json: {e}", a.plan.display()),
+        )
+    })?;
+    if !PLAN_VERSIONS.contains(&plan.version) {
+        return Err(CliError::new(
+            "PLAN",
+            format!(
+                "plan.json version {} is not supported (this build reads {PLAN_VERSIONS:?})",
+                plan.version
+            ),
+        ));
+    }
+    let fabric = plan.fabric_mm.map(|f| match f {
+        FabricMm::Object { width, height } => (width, height),
+        FabricMm::Pair([w, h]) => (w, h),
+    });
+    let cfg = a.machine.config(fabric, &a.out)?;
+    let out = export(&plan.needle_events, format, &cfg).map_err(|e| export_error(e, "PLAN"))?;
+    write_output("--out", &a.out, &out.bytes)?;
+    print_report(&a.out, format, &out.report);
+    Ok(())
+}
+
+/// One summary block of a written file's safety report.
+pub fn print_report(out: &Path, format: Format, r: &SafetyReport) {
+    println!("wrote {} ({format})", out.display());
+    println!(
+        "  {} stitches, {} jumps, {} trims, {} colour changes; design {:.1} x {:.1} mm in a {} x {} mm hoop ({})",
+        r.stitches,
+        r.jumps,
+        r.trims,
+        r.color_changes,
+        r.design_size_mm.0,
+        r.design_size_mm.1,
+        r.hoop_mm.0,
+        r.hoop_mm.1,
+        if r.fits_hoop { "fits" } else { "does NOT fit" }
+    );
+    println!(
+        "  longest stitch {:.2} mm, {} stitches under the minimum, at most {} penetrations in one hole, {} long jump runs a DST machine reads as trims",
+        r.longest_stitch_mm, r.short_stitches, r.max_penetrations, r.jump_runs_read_as_trims
+    );
+    for v in &r.violations {
+        println!("  limit broken (overridden): {v}");
+    }
+}
