@@ -643,6 +643,33 @@ impl DstDesign {
     }
 }
 
+/// The fuzzing oracle (used by `fuzz/` and by the corpus replay test):
+/// read `bytes`, and if they are accepted, check what the reader promises:
+/// every stitch or jump record re-encodes to the same displacement, the
+/// needle path has no more events than records, and the statistics and the
+/// safety report of the path are computed without panicking. Panics only
+/// when a promise is broken.
+pub fn fuzz_check(bytes: &[u8]) {
+    let Ok(d) = read(bytes) else { return };
+    for r in &d.records {
+        if let DstCommand::Stitch | DstCommand::Jump = r.command {
+            let b = encode_record(r.dx, r.dy, r.command).expect("decoded records are within ±121");
+            assert_eq!(decode_displacement(b), (r.dx, r.dy));
+        }
+    }
+    for trim_jumps in [1, 3, 1000] {
+        let events = d.machine_events(trim_jumps);
+        assert!(events.len() <= d.records.len());
+        let _ = super::safety::report(
+            &events,
+            &crate::needle::MachineLimits::default(),
+            trim_jumps,
+        );
+    }
+    let _ = d.header_findings();
+    let _ = d.needle_events(3);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

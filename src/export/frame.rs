@@ -133,8 +133,8 @@ pub(crate) fn to_machine(events: &[NeedleEvent], frame: &MachineFrame) -> Vec<Ma
 /// steps, step i ending at the absolutely rounded from + d·i/n, so the
 /// last point is exactly `to`. Calls `f` once per step (none for a null move).
 pub fn split_move(from: (i32, i32), to: (i32, i32), max: i32, mut f: impl FnMut(i32, i32)) {
-    let dx = (to.0 - from.0) as i64;
-    let dy = (to.1 - from.1) as i64;
+    let dx = to.0 as i64 - from.0 as i64;
+    let dy = to.1 as i64 - from.1 as i64;
     let span = dx.abs().max(dy.abs());
     if span == 0 {
         return;
@@ -150,7 +150,9 @@ pub fn split_move(from: (i32, i32), to: (i32, i32), max: i32, mut f: impl FnMut(
 
 /// Number of steps [`split_move`] makes.
 pub fn split_count(from: (i32, i32), to: (i32, i32), max: i32) -> usize {
-    let span = (to.0 - from.0).abs().max((to.1 - from.1).abs()) as i64;
+    let span = (to.0 as i64 - from.0 as i64)
+        .abs()
+        .max((to.1 as i64 - from.1 as i64).abs());
     ((span + max as i64 - 1) / max as i64) as usize
 }
 

@@ -126,7 +126,8 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
         y0 = y0.min(e.y);
         x1 = x1.max(e.x);
         y1 = y1.max(e.y);
-        let len_mm = (((e.x - prev.0) as f64).hypot((e.y - prev.1) as f64)) / UNITS_PER_MM;
+        let len_mm =
+            ((e.x as f64 - prev.0 as f64).hypot(e.y as f64 - prev.1 as f64)) / UNITS_PER_MM;
         if e.kind != NeedleKind::Jump {
             close_run(&mut r, &mut run_records, stitched, trim_jumps);
         }
@@ -169,7 +170,7 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
     if !events.is_empty() {
         let u = UNITS_PER_MM;
         r.bounds_mm = [x0 as f64 / u, y0 as f64 / u, x1 as f64 / u, y1 as f64 / u];
-        r.design_size_mm = ((x1 - x0) as f64 / u, (y1 - y0) as f64 / u);
+        r.design_size_mm = ((x1 as f64 - x0 as f64) / u, (y1 as f64 - y0 as f64) / u);
     }
     if r.longest_stitch_mm > limits.max_stitch_mm {
         r.violations.push(Violation::StitchTooLong {
@@ -266,8 +267,8 @@ fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i3
             for cy in ky - 1..=ky + 1 {
                 let lo = sorted.partition_point(|s| s.0 < (cx, cy));
                 for s in sorted[lo..].iter().take_while(|s| s.0 == (cx, cy)) {
-                    let dx = (s.1.0 - p.0) as f64;
-                    let dy = (s.1.1 - p.1) as f64;
+                    let dx = s.1.0 as f64 - p.0 as f64;
+                    let dy = s.1.1 as f64 - p.1 as f64;
                     if dx * dx + dy * dy <= r2 {
                         count += 1;
                     }

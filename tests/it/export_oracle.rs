@@ -22,12 +22,14 @@ pub enum Cmd {
 /// Reference model of what a machine does with our events, written from
 /// the format notes, not from the writer: the needle starts at the hoop
 /// centre; the first stitch and the first after a trim are reached by
-/// travel; travel of d units needs ceil(max|d| / per_record) records.
+/// travel; travel of d units needs ceil(max|d| / per_record) records; a
+/// long stitch is carried or split as the notes say (§1.6).
 pub fn expected_raw(
     exp: &Exported,
     events: &[NeedleEvent],
     per_record: i64,
     trim_jumps: usize,
+    implicit_trims: bool,
 ) -> Vec<(Cmd, i64, i64, usize)> {
     let f = exp.frame;
     let units = |e: &NeedleEvent| {
@@ -78,7 +80,13 @@ pub fn expected_raw(
             }
             NeedleKind::Jump => out.push((Cmd::Jump, p.0, p.1, records(cur, p))),
             NeedleKind::Trim => {
-                out.push((Cmd::Trim, cur.0, cur.1, 0));
+                if implicit_trims {
+                    // DST and JEF have no trim code: `trim_jumps` jumps
+                    // that go nowhere, read as a trim only after stitching.
+                    out.push((Cmd::Jump, cur.0, cur.1, trim_jumps));
+                } else {
+                    out.push((Cmd::Trim, cur.0, cur.1, 0));
+                }
                 out.push((Cmd::Jump, p.0, p.1, records(cur, p)));
                 cut = true;
                 sewing = false;
@@ -309,7 +317,8 @@ fn check_formats(name: &str, events: &[NeedleEvent], cfg: &ExportConfig) {
         } else {
             3
         };
-        let raw = expected_raw(out, events, *per, tj);
+        let implicit = matches!(out.format, Format::Dst | Format::Jef);
+        let raw = expected_raw(out, events, *per, tj, implicit);
         let got = from_pyembroidery(v);
         if k == 1 {
             // Raw DST read (no trim synthesis, no clipping): one entry per

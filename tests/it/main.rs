@@ -11,5 +11,7 @@ mod design_cma;
 mod jobs_core;
 mod jobs_support;
 mod export_cli;
+mod export_fuzz;
 mod export_oracle;
+mod export_props;
 mod support;
