@@ -10,8 +10,8 @@
 
 pub mod api;
 pub mod design;
-pub mod jobs;
 pub mod export;
+pub mod jobs;
 pub mod maps;
 pub mod needle;
 pub mod sampling;
