@@ -8,12 +8,15 @@
 //! The library is pure: it takes bytes and values, never reads files, never
 //! talks HTTP, and every random choice takes a seed.
 
+pub mod analysis;
 pub mod api;
 pub mod design;
 pub mod export;
 pub mod jobs;
 pub mod maps;
 pub mod needle;
+pub mod pipeline;
+pub mod planning;
 pub mod sampling;
 
 pub use export::{
@@ -21,6 +24,7 @@ pub use export::{
 };
 pub use maps::{DecodeLimits, DensityMap, Direction, DirectionMap, FabricSize, MapError, MapKind};
 pub use needle::{MachineLimits, NeedleEvent, NeedleKind};
+pub use pipeline::{PlanDocument, PlanError, PlanParams};
 pub use sampling::{
     SampleConfig, SampleError, SampleOutput, SampleProgress, SamplingMethod, sample,
 };

@@ -13,6 +13,7 @@ mod export;
 mod inspect;
 mod maps;
 mod sample;
+mod plan;
 mod serve;
 
 use clap::{Parser, Subcommand};
@@ -43,6 +44,8 @@ enum Command {
     Export(export::ExportArgs),
     /// Read any DST file and print its statistics; optionally render it to PNG.
     Inspect(inspect::InspectArgs),
+    /// Plan stitches from maps or points: plan.json (+ preview PNGs).
+    Plan(Box<plan::PlanArgs>),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -71,6 +74,7 @@ pub fn run() -> ExitCode {
         Command::Serve(args) => serve::run(args),
         Command::Export(args) => export::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Plan(args) => plan::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

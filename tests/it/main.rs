@@ -7,6 +7,7 @@ mod api_ops;
 mod api_support;
 mod cli_maps;
 mod cli_sample;
+mod cli_plan;
 mod design_cma;
 mod export_cli;
 mod export_fuzz;

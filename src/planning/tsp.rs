@@ -1,0 +1,629 @@
+//! The TSP planner (thesis §3.1.5): the thesis' greedy construction on the
+//! chosen cost, then 2-opt and Or-opt local search with neighbour lists and
+//! don't-look bits (a work queue of points whose surroundings changed),
+//! never the O(N²) all-pairs loop.
+//!
+//! The tour is optimised as a cycle on the symmetric node cost of
+//! [`CostModel::node`] (for `length` that is exactly the tour length; for
+//! the thesis cost it is the mean of the two traversal directions, so a
+//! reversal changes only the cut junctions and every move is evaluated in
+//! O(1)), then cut at its worst edge into the needle path. Edges that touch
+//! a no-go boundary carry a large penalty, so moves never add one; those
+//! the greedy could not avoid stay and become trimmed jumps.
+//!
+//! The array representation (reversing the shorter side) is adequate up to
+//! some 10⁵ points. This module does not know about needle events.
+
+use super::boundary::Boundaries;
+use super::cost::{CostKind, CostModel};
+use super::graph::Neighbours;
+use super::spatial::Grid;
+use super::{EdgeKind, PlanEdge, PlanningError};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Penalty (cost units) of an edge that touches a boundary.
+const CROSSING_PENALTY: f64 = 1e6;
+
+pub struct TspInput<'a> {
+    pub points: &'a [[f64; 2]],
+    pub grid: &'a Grid,
+    /// Candidate stitches for the greedy step.
+    pub nb: &'a Neighbours,
+    /// Nearest neighbours (sorted by distance) for the local search.
+    pub near: &'a [Vec<u32>],
+    pub cost: &'a CostModel,
+    pub boundaries: &'a Boundaries,
+    pub start: usize,
+    pub max_stitch: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct TspOutput {
+    /// Visiting order (a path through every point).
+    pub order: Vec<usize>,
+    /// Consecutive pairs of `order` with their kind.
+    pub edges: Vec<PlanEdge>,
+    /// Cycle cost after the greedy step and after local search.
+    pub greedy_cost: f64,
+    pub final_cost: f64,
+    pub moves: usize,
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+/// The thesis' greedy: from the start, always take the cheapest unvisited
+/// candidate; when none is left within the radius, go to the nearest
+/// unvisited point (a jump).
+pub fn greedy(inp: &TspInput, cancel: &AtomicBool) -> Result<Vec<usize>, PlanningError> {
+    let pts = inp.points;
+    let n = pts.len();
+    let mut visited = vec![false; n];
+    let mut alive: Vec<u32> = (0..inp.grid.cell_count())
+        .map(|c| inp.grid.cell_items(c).len() as u32)
+        .collect();
+    let mut order = Vec::with_capacity(n);
+    if n == 0 {
+        return Ok(order);
+    }
+    let mut cur = inp.start.min(n - 1);
+    let mut pred: Option<usize> = None;
+    loop {
+        visited[cur] = true;
+        alive[inp.grid.cell_of(pts[cur])] -= 1;
+        order.push(cur);
+        if order.len() == n {
+            break;
+        }
+        if order.len().is_multiple_of(4096) && cancel.load(Ordering::Relaxed) {
+            return Err(PlanningError::Cancelled);
+        }
+        let next = inp
+            .nb
+            .of(cur)
+            .iter()
+            .map(|&v| v as usize)
+            .filter(|&v| !visited[v])
+            .map(|v| (inp.cost.stitch(pts, pred, cur, v), v))
+            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+            .map(|(_, v)| v);
+        let next = match next {
+            Some(v) => v,
+            None => match inp
+                .grid
+                .nearest_alive(pts, pts[cur], &alive, |j| !visited[j])
+            {
+                Some(v) => v,
+                None => break,
+            },
+        };
+        pred = Some(cur);
+        cur = next;
+    }
+    Ok(order)
+}
+
+/// A cyclic tour in an array with positions.
+struct Tour {
+    t: Vec<u32>,
+    pos: Vec<u32>,
+}
+
+impl Tour {
+    fn new(order: &[usize], n: usize) -> Tour {
+        let mut pos = vec![0u32; n];
+        for (i, &c) in order.iter().enumerate() {
+            pos[c] = i as u32;
+        }
+        Tour {
+            t: order.iter().map(|&c| c as u32).collect(),
+            pos,
+        }
+    }
+    fn n(&self) -> usize {
+        self.t.len()
+    }
+    fn next(&self, x: usize) -> usize {
+        let p = self.pos[x] as usize + 1;
+        self.t[if p == self.n() { 0 } else { p }] as usize
+    }
+    fn prev(&self, x: usize) -> usize {
+        let p = self.pos[x] as usize;
+        self.t[if p == 0 { self.n() - 1 } else { p - 1 }] as usize
+    }
+    fn step(&self, x: usize, fwd: bool) -> usize {
+        if fwd { self.next(x) } else { self.prev(x) }
+    }
+    /// Reverse the path from position i forward to position j (inclusive),
+    /// or the complementary path when that is shorter (same cycle).
+    fn reverse(&mut self, i: usize, j: usize) {
+        let n = self.n();
+        let len = (j + n - i) % n + 1;
+        let (mut a, mut b, len) = if 2 * len > n {
+            ((j + 1) % n, (i + n - 1) % n, n - len)
+        } else {
+            (i, j, len)
+        };
+        for _ in 0..len / 2 {
+            self.t.swap(a, b);
+            self.pos[self.t[a] as usize] = a as u32;
+            self.pos[self.t[b] as usize] = b as u32;
+            a = if a + 1 == n { 0 } else { a + 1 };
+            b = if b == 0 { n - 1 } else { b - 1 };
+        }
+    }
+    /// Replace edges (x, y), (z, w) by (x, z), (y, w), where y follows x and
+    /// w follows z in one reading direction.
+    fn two_opt(&mut self, x: usize, y: usize, z: usize, w: usize) {
+        if self.next(x) == y {
+            debug_assert_eq!(self.next(z), w);
+            self.reverse(self.pos[y] as usize, self.pos[z] as usize);
+        } else {
+            debug_assert_eq!(self.prev(x), y);
+            debug_assert_eq!(self.prev(z), w);
+            self.reverse(self.pos[z] as usize, self.pos[y] as usize);
+        }
+    }
+}
+
+struct Local<'a> {
+    pts: &'a [[f64; 2]],
+    cost: &'a CostModel,
+    boundaries: &'a Boundaries,
+}
+
+impl Local<'_> {
+    fn penalty(&self, a: usize, b: usize) -> f64 {
+        if !self.boundaries.is_empty() && self.boundaries.blocks(self.pts[a], self.pts[b]) {
+            CROSSING_PENALTY
+        } else {
+            0.0
+        }
+    }
+    fn node(&self, l: usize, x: usize, r: usize) -> f64 {
+        self.cost.node(self.pts, l, x, r) + 0.5 * (self.penalty(l, x) + self.penalty(x, r))
+    }
+    /// Change of the cycle cost when `removed` edges are replaced by
+    /// `added` ones (every affected node's two neighbours recomputed).
+    fn delta(&self, tour: &Tour, removed: &[(usize, usize)], added: &[(usize, usize)]) -> f64 {
+        let mut nodes: [usize; 12] = [usize::MAX; 12];
+        let mut k = 0;
+        for &(a, b) in removed.iter().chain(added) {
+            for x in [a, b] {
+                if !nodes[..k].contains(&x) {
+                    nodes[k] = x;
+                    k += 1;
+                }
+            }
+        }
+        let mut d = 0.0;
+        for &x in &nodes[..k] {
+            let old = [tour.prev(x), tour.next(x)];
+            let mut nb: [usize; 2] = old;
+            for &(a, b) in removed {
+                let o = if a == x {
+                    b
+                } else if b == x {
+                    a
+                } else {
+                    continue;
+                };
+                if nb[0] == o {
+                    nb[0] = usize::MAX;
+                } else if nb[1] == o {
+                    nb[1] = usize::MAX;
+                }
+            }
+            for &(a, b) in added {
+                let o = if a == x {
+                    b
+                } else if b == x {
+                    a
+                } else {
+                    continue;
+                };
+                if nb[0] == usize::MAX {
+                    nb[0] = o;
+                } else if nb[1] == usize::MAX {
+                    nb[1] = o;
+                }
+            }
+            if nb[0] == usize::MAX || nb[1] == usize::MAX {
+                return f64::INFINITY;
+            }
+            d += self.node(nb[0], x, nb[1]) - self.node(old[0], x, old[1]);
+        }
+        d
+    }
+    fn total(&self, tour: &Tour) -> f64 {
+        (0..tour.n())
+            .map(|i| {
+                let x = tour.t[i] as usize;
+                self.node(tour.prev(x), x, tour.next(x))
+            })
+            .sum()
+    }
+}
+
+const EPS: f64 = 1e-10;
+
+/// 2-opt and Or-opt (segments of 1–3 points, both orientations) until no
+/// move improves. Returns the number of moves applied.
+fn local_search(
+    tour: &mut Tour,
+    lc: &Local,
+    near: &[Vec<u32>],
+    metric: bool,
+    cancel: &AtomicBool,
+) -> Result<usize, PlanningError> {
+    let n = tour.n();
+    if n < 5 {
+        return Ok(0);
+    }
+    let pts = lc.pts;
+    let mut queue: VecDeque<u32> = tour.t.iter().copied().collect();
+    let mut queued = vec![true; n];
+    let mut moves = 0usize;
+    let mut steps = 0usize;
+    let push = |q: &mut VecDeque<u32>, queued: &mut [bool], xs: &[usize]| {
+        for &x in xs {
+            if !queued[x] {
+                queued[x] = true;
+                q.push_back(x as u32);
+            }
+        }
+    };
+    while let Some(a) = queue.pop_front() {
+        let a = a as usize;
+        queued[a] = false;
+        steps += 1;
+        if steps.is_multiple_of(2048) && cancel.load(Ordering::Relaxed) {
+            return Err(PlanningError::Cancelled);
+        }
+        let mut improved = false;
+        // 2-opt: drop (a, b) and (c, d), add (a, c) and (b, d).
+        'two: for fwd in [true, false] {
+            let b = tour.step(a, fwd);
+            let dab = dist(pts[a], pts[b]);
+            for &c in &near[a] {
+                let c = c as usize;
+                if metric && dist(pts[a], pts[c]) >= dab {
+                    break;
+                }
+                let d = tour.step(c, fwd);
+                if c == b || d == a {
+                    continue;
+                }
+                let delta = lc.delta(tour, &[(a, b), (c, d)], &[(a, c), (b, d)]);
+                if delta < -EPS {
+                    tour.two_opt(a, b, c, d);
+                    moves += 1;
+                    push(&mut queue, &mut queued, &[a, b, c, d]);
+                    improved = true;
+                    break 'two;
+                }
+            }
+        }
+        if improved {
+            push(&mut queue, &mut queued, &[a]);
+            continue;
+        }
+        // Or-opt: move the segment s1..s2 (1–3 points starting at a) between
+        // g and h elsewhere, in either orientation.
+        'or: for fwd in [true, false] {
+            let mut s2 = a;
+            for k in 1..=3usize {
+                if k > 1 {
+                    s2 = tour.step(s2, fwd);
+                }
+                if k + 3 > n {
+                    break;
+                }
+                let s1 = a;
+                let p = tour.step(s1, !fwd);
+                let nx = tour.step(s2, fwd);
+                if nx == p {
+                    break;
+                }
+                let in_seg = |x: usize| {
+                    let mut y = s1;
+                    for _ in 0..k {
+                        if y == x {
+                            return true;
+                        }
+                        y = tour.step(y, fwd);
+                    }
+                    false
+                };
+                let g0 = if metric {
+                    dist(pts[p], pts[s1]) + dist(pts[s2], pts[nx]) - dist(pts[p], pts[nx])
+                } else {
+                    f64::INFINITY
+                };
+                for (end, other) in [(s1, s2), (s2, s1)] {
+                    for &c in &near[end] {
+                        let c = c as usize;
+                        if metric && dist(pts[end], pts[c]) >= g0 {
+                            break;
+                        }
+                        if in_seg(c) {
+                            continue;
+                        }
+                        // c next to `end`; its partner on either side of c.
+                        for e in [tour.step(c, fwd), tour.step(c, !fwd)] {
+                            if in_seg(e) {
+                                continue;
+                            }
+                            // Canonical insertion edge (g, h), h after g.
+                            let (g, h) = if e == tour.step(c, fwd) {
+                                (c, e)
+                            } else {
+                                (e, c)
+                            };
+                            if h == p {
+                                continue;
+                            }
+                            let removed = [(p, s1), (s2, nx), (g, h)];
+                            // Which end of the segment touches g.
+                            let (at_g, at_h) = if c == g { (end, other) } else { (other, end) };
+                            let added = [(p, nx), (g, at_g), (at_h, h)];
+                            let delta = lc.delta(tour, &removed, &added);
+                            if delta < -EPS {
+                                apply_or(tour, p, s1, s2, nx, g, h, at_g == s1, k == 1);
+                                moves += 1;
+                                push(&mut queue, &mut queued, &[p, s1, s2, nx, g, h]);
+                                improved = true;
+                                break 'or;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if improved {
+            push(&mut queue, &mut queued, &[a]);
+        }
+    }
+    Ok(moves)
+}
+
+/// Move segment s1..s2 (between p and nx) between g and h, where
+/// p s1 … s2 nx … g h is one reading of the tour; `same` keeps the segment's
+/// orientation (g s1 … s2 h), else g s2 … s1 h.
+#[allow(clippy::too_many_arguments)]
+fn apply_or(
+    tour: &mut Tour,
+    p: usize,
+    s1: usize,
+    s2: usize,
+    nx: usize,
+    g: usize,
+    h: usize,
+    same: bool,
+    single: bool,
+) {
+    // p [s1 … s2 nx … g] h  →  p g … nx s2 … s1 h
+    tour.two_opt(p, s1, g, h);
+    if g != nx {
+        // p [g … nx] s2 … s1 h  →  p nx … g s2 … s1 h
+        tour.two_opt(p, g, nx, s2);
+    }
+    if same && !single {
+        // g [s2 … s1] h  →  g s1 … s2 h
+        tour.two_opt(g, s2, s1, h);
+    }
+}
+
+/// Nearest `k` neighbours of every point (sorted by distance) within
+/// `radius`, without boundary-touching pairs.
+pub fn near_lists(
+    points: &[[f64; 2]],
+    grid: &Grid,
+    k: usize,
+    radius: f64,
+    boundaries: &Boundaries,
+) -> Vec<Vec<u32>> {
+    let mut buf = Vec::new();
+    (0..points.len())
+        .map(|i| {
+            grid.knn_within(points, i, k, radius, &mut buf);
+            buf.iter()
+                .map(|e| e.0)
+                .filter(|&j| {
+                    boundaries.is_empty() || !boundaries.blocks(points[i], points[j as usize])
+                })
+                .collect()
+        })
+        .collect()
+}
+
+pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, PlanningError> {
+    let pts = inp.points;
+    let n = pts.len();
+    let order = greedy(inp, cancel)?;
+    if order.len() != n {
+        return Err(PlanningError::Internal(format!(
+            "greedy tour reached {} of {n} points",
+            order.len()
+        )));
+    }
+    let mut tour = Tour::new(&order, n);
+    let lc = Local {
+        pts,
+        cost: inp.cost,
+        boundaries: inp.boundaries,
+    };
+    let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
+    let metric = inp.cost.kind == CostKind::Length;
+    let moves = local_search(&mut tour, &lc, inp.near, metric, cancel)?;
+    let final_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
+    // Cut the cycle at its worst edge: a boundary-touching one first, then
+    // the longest.
+    let mut cut = 0usize;
+    let mut worst = (false, f64::NEG_INFINITY);
+    for i in 0..n {
+        let (a, b) = (tour.t[i] as usize, tour.t[(i + 1) % n] as usize);
+        let key = (lc.penalty(a, b) > 0.0, dist(pts[a], pts[b]));
+        if (key.0, key.1) > (worst.0, worst.1) {
+            worst = key;
+            cut = i;
+        }
+    }
+    let order: Vec<usize> = (0..n).map(|k| tour.t[(cut + 1 + k) % n] as usize).collect();
+    let edges = order
+        .windows(2)
+        .map(|w| {
+            let (a, b) = (w[0], w[1]);
+            let jump = dist(pts[a], pts[b]) > inp.max_stitch || lc.penalty(a, b) > 0.0;
+            PlanEdge {
+                from: a,
+                to: b,
+                kind: if jump {
+                    EdgeKind::Jump
+                } else {
+                    EdgeKind::Stitch
+                },
+            }
+        })
+        .collect();
+    Ok(TspOutput {
+        order,
+        edges,
+        greedy_cost,
+        final_cost,
+        moves,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn random(n: usize, seed: u64, side: f64) -> Vec<[f64; 2]> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| [rng.random::<f64>() * side, rng.random::<f64>() * side])
+            .collect()
+    }
+
+    fn model(kind: CostKind, n: usize, omega: f64) -> CostModel {
+        CostModel {
+            kind,
+            ln_alpha: 1.0,
+            ln_beta: 0.8,
+            axis: vec![Some([1.0, 0.0]); n],
+            omega: vec![omega; n],
+        }
+    }
+
+    fn edges_of(t: &Tour) -> Vec<(usize, usize)> {
+        let mut e: Vec<(usize, usize)> = (0..t.n())
+            .map(|i| {
+                let (a, b) = (t.t[i] as usize, t.t[(i + 1) % t.n()] as usize);
+                (a.min(b), a.max(b))
+            })
+            .collect();
+        e.sort();
+        e
+    }
+
+    #[test]
+    fn move_deltas_equal_full_recomputation() {
+        let pts = random(60, 5, 20.0);
+        let n = pts.len();
+        for (kind, om) in [(CostKind::Length, 0.0), (CostKind::Thesis, 0.4)] {
+            let cm = model(kind, n, om);
+            let lc = Local {
+                pts: &pts,
+                cost: &cm,
+                boundaries: &Boundaries::default(),
+            };
+            let order: Vec<usize> = (0..n).collect();
+            let mut tour = Tour::new(&order, n);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            for _ in 0..300 {
+                let a = rng.random_range(0..n);
+                let c = rng.random_range(0..n);
+                let fwd = rng.random::<bool>();
+                let b = tour.step(a, fwd);
+                let d = tour.step(c, fwd);
+                if c == a || c == b || d == a {
+                    continue;
+                }
+                let before = lc.total(&tour);
+                let delta = lc.delta(&tour, &[(a, b), (c, d)], &[(a, c), (b, d)]);
+                tour.two_opt(a, b, c, d);
+                let e = edges_of(&tour);
+                assert!(e.contains(&(a.min(c), a.max(c))) && e.contains(&(b.min(d), b.max(d))));
+                assert!((lc.total(&tour) - before - delta).abs() < 1e-9);
+                // Or-move of a random segment.
+                let k = rng.random_range(1..=3usize);
+                let s1 = rng.random_range(0..n);
+                let mut s2 = s1;
+                for _ in 1..k {
+                    s2 = tour.next(s2);
+                }
+                let p = tour.prev(s1);
+                let nx = tour.next(s2);
+                let mut g = nx;
+                for _ in 0..rng.random_range(0..n - k - 2) {
+                    g = tour.next(g);
+                }
+                let h = tour.next(g);
+                if h == p || g == p {
+                    continue;
+                }
+                let same = rng.random::<bool>();
+                let (at_g, at_h) = if same { (s1, s2) } else { (s2, s1) };
+                let removed = [(p, s1), (s2, nx), (g, h)];
+                let added = [(p, nx), (g, at_g), (at_h, h)];
+                let before = lc.total(&tour);
+                let delta = lc.delta(&tour, &removed, &added);
+                apply_or(&mut tour, p, s1, s2, nx, g, h, same, k == 1);
+                let e = edges_of(&tour);
+                for (x, y) in added {
+                    assert!(
+                        e.contains(&(x.min(y), x.max(y))),
+                        "{kind:?} missing {x}-{y}"
+                    );
+                }
+                assert!((lc.total(&tour) - before - delta).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn length_tour_is_near_the_random_uniform_constant() {
+        // BHH: an optimal tour of N uniform points in area A is about
+        // 0.7124·√(N·A) (plus a boundary term, ~+0.5 % here); greedy + 2-opt
+        // + Or-opt should land within ~7 % of it.
+        let n = 4000;
+        let side = 100.0;
+        let pts = random(n, 11, side);
+        let grid = Grid::new(&pts, 2.0);
+        let none = Boundaries::default();
+        let nb = super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none);
+        let near = near_lists(&pts, &grid, 10, 5.0 * 4.0, &none);
+        let cm = model(CostKind::Length, n, 0.0);
+        let inp = TspInput {
+            points: &pts,
+            grid: &grid,
+            nb: &nb,
+            near: &near,
+            cost: &cm,
+            boundaries: &none,
+            start: 0,
+            max_stitch: 12.1,
+        };
+        let out = plan_tsp(&inp, &AtomicBool::new(false)).unwrap();
+        let mut sorted = out.order.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..n).collect::<Vec<_>>());
+        let ratio = out.final_cost / (0.7124 * (n as f64 * side * side).sqrt());
+        assert!(out.final_cost < out.greedy_cost);
+        assert!(ratio < 1.07, "tour/BHH = {ratio}");
+    }
+}

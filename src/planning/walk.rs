@@ -1,0 +1,413 @@
+//! The needle walk: a planned tree or path becomes needle events, with the
+//! machine's limits enforced.
+//!
+//! A tree becomes an Euler walk by depth-first traversal from its root,
+//! every tree edge sewn down and back (thesis §3.1.2); a TSP plan is its
+//! path. Jump edges (bridges the machine cannot sew) are trimmed jumps.
+//! Limits ([`MachineLimits`]) are enforced here, not just reported:
+//!
+//! * a sewn move longer than `max_stitch_mm` is split into equal stitches;
+//!   a jump is split into moves no longer than it;
+//! * a stitch shorter than `min_stitch_mm` is not sewn: the needle stays,
+//!   the point counts as reached (it is within the shortest stitch);
+//! * a penetration that would put more than `max_penetrations` within
+//!   `hole_radius_mm` of one point is skipped;
+//! * lock stitches (a short back-and-forth on the thread's own line) tie
+//!   the thread in at the start and after each trim and tie it off before
+//!   each trim and at the end.
+//!
+//! Not here: machine frames or file formats (the exporters'), planning.
+
+use super::{EdgeKind, PlanEdge};
+use crate::needle::{MachineLimits, NeedleEvent, NeedleKind};
+use std::collections::HashMap;
+
+/// What the walk had to do to respect the limits.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WalkReport {
+    /// Stitches under the shortest stitch that were not sewn.
+    pub dropped_short: usize,
+    /// Long moves split into several stitches.
+    pub split_long: usize,
+    /// Penetrations skipped to respect the per-hole cap.
+    pub skipped_for_hole_cap: usize,
+    /// Trimmed jumps.
+    pub trims: usize,
+}
+
+/// Penetration counts within a radius, kept incrementally.
+struct Holes {
+    r: f64,
+    cap: u32,
+    cells: HashMap<(i64, i64), Vec<u32>>,
+    pos: Vec<[f64; 2]>,
+    mult: Vec<u32>,
+    count: Vec<u32>,
+}
+
+impl Holes {
+    fn new(r: f64, cap: u32) -> Holes {
+        Holes {
+            r,
+            cap,
+            cells: HashMap::new(),
+            pos: Vec::new(),
+            mult: Vec::new(),
+            count: Vec::new(),
+        }
+    }
+    fn key(&self, p: [f64; 2]) -> (i64, i64) {
+        let c = self.r.max(1e-6);
+        ((p[0] / c).floor() as i64, (p[1] / c).floor() as i64)
+    }
+    fn near(&self, p: [f64; 2], out: &mut Vec<u32>) {
+        out.clear();
+        let (kx, ky) = self.key(p);
+        let r2 = self.r * self.r;
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                if let Some(v) = self.cells.get(&(kx + dx, ky + dy)) {
+                    for &e in v {
+                        let q = self.pos[e as usize];
+                        if (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) <= r2 {
+                            out.push(e);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    /// Record a penetration at p unless that would break the cap.
+    fn try_add(&mut self, p: [f64; 2], buf: &mut Vec<u32>) -> bool {
+        self.near(p, buf);
+        let same = buf.iter().copied().find(|&e| self.pos[e as usize] == p);
+        let new_count = 1 + buf.iter().map(|&e| self.mult[e as usize]).sum::<u32>();
+        if new_count > self.cap || buf.iter().any(|&e| self.count[e as usize] + 1 > self.cap) {
+            return false;
+        }
+        for &e in buf.iter() {
+            self.count[e as usize] += 1;
+        }
+        match same {
+            Some(e) => self.mult[e as usize] += 1,
+            None => {
+                let id = self.pos.len() as u32;
+                self.pos.push(p);
+                self.mult.push(1);
+                self.count.push(new_count);
+                let k = self.key(p);
+                self.cells.entry(k).or_default().push(id);
+            }
+        }
+        true
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+struct Emitter {
+    lim: MachineLimits,
+    lock_len: f64,
+    events: Vec<NeedleEvent>,
+    cur: [f64; 2],
+    /// Direction of the last sewn stitch (for the tie-off).
+    last_dir: Option<[f64; 2]>,
+    tie_in_due: bool,
+    holes: Holes,
+    buf: Vec<u32>,
+    report: WalkReport,
+}
+
+impl Emitter {
+    fn new(lim: MachineLimits, start: [f64; 2]) -> Emitter {
+        let mut e = Emitter {
+            lim,
+            lock_len: lim.min_stitch_mm.max(0.5).min(lim.max_stitch_mm),
+            events: vec![NeedleEvent::jump(start[0], start[1])],
+            cur: start,
+            last_dir: None,
+            tie_in_due: true,
+            holes: Holes::new(lim.hole_radius_mm, lim.max_penetrations),
+            buf: Vec::new(),
+            report: WalkReport::default(),
+        };
+        e.events.reserve(1024);
+        e
+    }
+
+    fn penetrate(&mut self, p: [f64; 2]) -> bool {
+        if self.holes.try_add(p, &mut self.buf) {
+            self.events.push(NeedleEvent::stitch(p[0], p[1]));
+            true
+        } else {
+            self.report.skipped_for_hole_cap += 1;
+            false
+        }
+    }
+
+    /// Back-and-forth of `lock_len` along unit u from the current point.
+    fn lock(&mut self, u: [f64; 2]) {
+        let p = self.cur;
+        let q = [p[0] + self.lock_len * u[0], p[1] + self.lock_len * u[1]];
+        if self.penetrate(q) {
+            self.penetrate(p);
+        }
+    }
+
+    fn stitch_to(&mut self, q: [f64; 2]) {
+        let d = dist(self.cur, q);
+        if d < self.lim.min_stitch_mm || d == 0.0 {
+            self.report.dropped_short += 1;
+            return;
+        }
+        let u = [(q[0] - self.cur[0]) / d, (q[1] - self.cur[1]) / d];
+        if self.tie_in_due {
+            self.tie_in_due = false;
+            self.lock(u);
+        }
+        let parts = (d / self.lim.max_stitch_mm).ceil().max(1.0) as usize;
+        if parts > 1 {
+            self.report.split_long += 1;
+        }
+        let from = self.cur;
+        for k in 1..=parts {
+            let t = k as f64 / parts as f64;
+            let p = [
+                from[0] + t * (q[0] - from[0]),
+                from[1] + t * (q[1] - from[1]),
+            ];
+            // A skipped penetration leaves the needle where it was; the
+            // next piece then spans both, so re-split if needed.
+            if dist(self.cur, p) > self.lim.max_stitch_mm {
+                let mid = [(self.cur[0] + p[0]) / 2.0, (self.cur[1] + p[1]) / 2.0];
+                if self.penetrate(mid) {
+                    self.cur = mid;
+                }
+            }
+            if self.penetrate(p) {
+                self.cur = p;
+                self.last_dir = Some(u);
+            }
+        }
+    }
+
+    fn tie_off(&mut self) {
+        if let Some(u) = self.last_dir.take() {
+            self.lock([-u[0], -u[1]]);
+        }
+    }
+
+    fn trim_to(&mut self, q: [f64; 2]) {
+        self.tie_off();
+        self.report.trims += 1;
+        let d = dist(self.cur, q);
+        let parts = (d / self.lim.max_stitch_mm).ceil().max(1.0) as usize;
+        let from = self.cur;
+        for k in 1..=parts {
+            let t = k as f64 / parts as f64;
+            let p = [
+                from[0] + t * (q[0] - from[0]),
+                from[1] + t * (q[1] - from[1]),
+            ];
+            self.events.push(NeedleEvent {
+                kind: if k == 1 {
+                    NeedleKind::Trim
+                } else {
+                    NeedleKind::Jump
+                },
+                x: p[0],
+                y: p[1],
+            });
+        }
+        self.cur = q;
+        self.tie_in_due = true;
+    }
+
+    fn finish(mut self) -> (Vec<NeedleEvent>, WalkReport) {
+        self.tie_off();
+        (self.events, self.report)
+    }
+}
+
+/// Euler walk of a tree (edges parent→child, any order) from `root`.
+pub fn walk_tree(
+    points: &[[f64; 2]],
+    root: usize,
+    edges: &[PlanEdge],
+    lim: &MachineLimits,
+) -> (Vec<NeedleEvent>, WalkReport) {
+    if points.is_empty() {
+        return (Vec::new(), WalkReport::default());
+    }
+    let n = points.len();
+    let mut start = vec![0u32; n + 1];
+    for e in edges {
+        start[e.from + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut kids = vec![(0u32, EdgeKind::Stitch); edges.len()];
+    for e in edges {
+        kids[fill[e.from] as usize] = (e.to as u32, e.kind);
+        fill[e.from] += 1;
+    }
+    let mut em = Emitter::new(*lim, points[root]);
+    // Stack of (node, next child slot, kind of the edge that led here).
+    let mut stack: Vec<(usize, usize, EdgeKind)> =
+        vec![(root, start[root] as usize, EdgeKind::Stitch)];
+    let go = |em: &mut Emitter, to: usize, kind: EdgeKind| match kind {
+        EdgeKind::Stitch => em.stitch_to(points[to]),
+        EdgeKind::Jump => em.trim_to(points[to]),
+    };
+    while let Some(top) = stack.last_mut() {
+        let (v, slot) = (top.0, top.1);
+        if slot < start[v + 1] as usize {
+            top.1 += 1;
+            let (c, kind) = kids[slot];
+            let c = c as usize;
+            go(&mut em, c, kind);
+            stack.push((c, start[c] as usize, kind));
+        } else {
+            let (_, _, kind) = stack.pop().expect("non-empty");
+            if let Some(parent) = stack.last() {
+                go(&mut em, parent.0, kind);
+            }
+        }
+    }
+    em.finish()
+}
+
+/// Walk of a path (`order` with its consecutive `edges`).
+pub fn walk_path(
+    points: &[[f64; 2]],
+    order: &[usize],
+    edges: &[PlanEdge],
+    lim: &MachineLimits,
+) -> (Vec<NeedleEvent>, WalkReport) {
+    let Some(&first) = order.first() else {
+        return (Vec::new(), WalkReport::default());
+    };
+    let mut em = Emitter::new(*lim, points[first]);
+    for e in edges {
+        match e.kind {
+            EdgeKind::Stitch => em.stitch_to(points[e.to]),
+            EdgeKind::Jump => em.trim_to(points[e.to]),
+        }
+    }
+    em.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn e(from: usize, to: usize) -> PlanEdge {
+        PlanEdge {
+            from,
+            to,
+            kind: EdgeKind::Stitch,
+        }
+    }
+
+    #[test]
+    fn tree_walk_sews_every_edge_down_and_back() {
+        // A star with a branch, 2 mm spokes: 0 root, 1..3 children, 4 under 1.
+        let pts = vec![
+            [10.0, 10.0],
+            [12.0, 10.0],
+            [10.0, 12.0],
+            [8.0, 10.0],
+            [14.0, 10.0],
+        ];
+        let edges = vec![e(0, 1), e(0, 2), e(0, 3), e(1, 4)];
+        let lim = MachineLimits::default();
+        let (ev, rep) = walk_tree(&pts, 0, &edges, &lim);
+        assert_eq!(ev[0].kind, NeedleKind::Jump);
+        let stitches: Vec<[f64; 2]> = ev
+            .iter()
+            .filter(|e| e.kind == NeedleKind::Stitch)
+            .map(|e| [e.x, e.y])
+            .collect();
+        // 4 edges × 2 passes + 2 lock stitches at each end.
+        assert_eq!(stitches.len(), 8 + 4);
+        // Count traversals of each tree edge (either direction) between
+        // consecutive penetrations at planned points.
+        let idx = |p: [f64; 2]| pts.iter().position(|q| *q == p);
+        let mut seq: Vec<usize> = vec![0];
+        seq.extend(stitches.iter().filter_map(|&p| idx(p)));
+        let mut count = std::collections::HashMap::new();
+        for w in seq.windows(2) {
+            if w[0] != w[1] {
+                *count.entry((w[0].min(w[1]), w[0].max(w[1]))).or_insert(0) += 1;
+            }
+        }
+        for ed in &edges {
+            assert_eq!(count[&(ed.from.min(ed.to), ed.from.max(ed.to))], 2);
+        }
+        assert_eq!(rep, WalkReport::default());
+    }
+
+    #[test]
+    fn limits_are_enforced() {
+        let lim = MachineLimits::default();
+        // 30 mm sewn move, a 0.2 mm one, and a jump of 40 mm.
+        let pts = vec![[0.0, 0.0], [30.0, 0.0], [30.2, 0.0], [70.2, 0.0]];
+        let order = vec![0, 1, 2, 3];
+        let edges = vec![
+            e(0, 1),
+            e(1, 2),
+            PlanEdge {
+                from: 2,
+                to: 3,
+                kind: EdgeKind::Jump,
+            },
+        ];
+        let (ev, rep) = walk_path(&pts, &order, &edges, &lim);
+        assert_eq!(rep.split_long, 1);
+        assert_eq!(rep.dropped_short, 1);
+        assert_eq!(rep.trims, 1);
+        let mut prev = [ev[0].x, ev[0].y];
+        for ev in &ev[1..] {
+            let d = dist(prev, [ev.x, ev.y]);
+            assert!(d <= lim.max_stitch_mm + 1e-9, "{ev:?} moves {d}");
+            if ev.kind == NeedleKind::Stitch {
+                assert!(d >= lim.min_stitch_mm - 1e-9, "{ev:?} moves {d}");
+            }
+            prev = [ev.x, ev.y];
+        }
+        assert_eq!(ev.iter().filter(|e| e.kind == NeedleKind::Trim).count(), 1);
+        // 40 mm jump = 1 trim + 3 jumps (4 moves of 10 mm).
+        assert_eq!(
+            ev.iter().filter(|e| e.kind == NeedleKind::Jump).count(),
+            1 + 3
+        );
+    }
+
+    #[test]
+    fn hole_cap_holds_at_a_hub() {
+        // Twelve spokes from one hub: the hub would be penetrated 12 times.
+        let mut pts = vec![[20.0, 20.0]];
+        for k in 0..12 {
+            let t = k as f64 * std::f64::consts::TAU / 12.0;
+            pts.push([20.0 + 3.0 * t.cos(), 20.0 + 3.0 * t.sin()]);
+        }
+        let edges: Vec<PlanEdge> = (1..13).map(|k| e(0, k)).collect();
+        let lim = MachineLimits {
+            max_penetrations: 5,
+            ..Default::default()
+        };
+        let (ev, rep) = walk_tree(&pts, 0, &edges, &lim);
+        let at_hub = ev
+            .iter()
+            .filter(|e| {
+                e.kind == NeedleKind::Stitch && dist([e.x, e.y], pts[0]) <= lim.hole_radius_mm
+            })
+            .count();
+        assert!(at_hub <= 5, "{at_hub}");
+        assert!(rep.skipped_for_hole_cap > 0);
+    }
+}
