@@ -12,8 +12,8 @@
 mod export;
 mod inspect;
 mod maps;
-mod sample;
 mod plan;
+mod sample;
 mod serve;
 
 use clap::{Parser, Subcommand};
