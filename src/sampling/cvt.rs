@@ -237,13 +237,17 @@ fn split(grid: &Grid, m: &Moments) -> Option<[[f64; 2]; 2]> {
     (inside(grid, a) && inside(grid, b) && d > 0.0).then_some([a, b])
 }
 
-/// Capacity-constrained relaxation: weighted LBG until stable, count fixed
-/// to `n`, then Lloyd. `max_iterations` bounds both phases together.
+/// Capacity-constrained relaxation: weighted LBG until no cell changes,
+/// the count set to exactly `n`, then at most `polish` Lloyd steps (which
+/// smooth the last splits without drifting the allocation far).
+/// `max_iterations` bounds all phases together.
+#[allow(clippy::too_many_arguments)]
 pub fn capacity_constrained(
     grid: &Grid,
     z: Vec<[f64; 2]>,
     n: usize,
     params: &LloydParams,
+    polish: usize,
     rng: &mut ChaCha8Rng,
     progress: &(dyn Fn(SampleProgress) + Sync),
     cancel: &AtomicBool,
@@ -251,8 +255,9 @@ pub fn capacity_constrained(
     let capacity = grid.total_mass() / n as f64;
     let mut z = z;
     let mut iterations = 0;
-    let mut hysteresis: f64 = 0.5;
-    let lbg_cap = params.max_iterations / 2;
+    // Band [C(1 − h/2), C(1 + h/2)]; it widens slowly so the rounds end.
+    let mut hysteresis: f64 = 0.4;
+    let lbg_cap = params.max_iterations.saturating_sub(polish).max(1);
     while iterations < lbg_cap {
         if cancel.load(Ordering::Relaxed) {
             return Err(SampleError::Cancelled);
@@ -290,15 +295,15 @@ pub fn capacity_constrained(
             max_shift_mm: f64::NAN,
         });
         if next.is_empty() {
-            // Every cell fell below capacity: cannot happen with a sane
-            // capacity; keep the previous sites.
             break;
         }
         z = next;
         if changed == 0 {
             break;
         }
-        hysteresis = (hysteresis + 0.1).min(2.0);
+        if iterations > 8 {
+            hysteresis = (hysteresis + 0.02).min(1.0);
+        }
     }
     // Exactly n sites: remove the lightest / split the heaviest cells.
     while z.len() != n {
@@ -356,7 +361,10 @@ pub fn capacity_constrained(
         }
     }
     let rest = LloydParams {
-        max_iterations: params.max_iterations.saturating_sub(iterations).max(1),
+        max_iterations: params
+            .max_iterations
+            .saturating_sub(iterations)
+            .clamp(1, polish.max(1)),
         ..*params
     };
     let mut r = lloyd(grid, z, &rest, progress, cancel)?;

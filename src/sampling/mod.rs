@@ -101,6 +101,9 @@ pub struct SampleConfig {
     /// CVT: capacity-constrained phase (weighted LBG) before Lloyd, so
     /// that point counts follow ρ (density exponent ≈ 1).
     pub capacity: bool,
+    /// CVT with `capacity`: Lloyd steps after the capacity phase. Few keep
+    /// the counts ∝ ρ; many drift toward the plain-Lloyd allocation.
+    pub polish: usize,
     /// All methods: density resolution factor per axis (1..=8); > 1 refines
     /// the pixel grid with bilinear values.
     pub supersampling: u32,
@@ -123,6 +126,7 @@ impl Default for SampleConfig {
             shift_tolerance: 1e-3,
             over_relaxation: 1.6,
             capacity: true,
+            polish: 5,
             supersampling: 1,
             serpentine: true,
             subgrid: None,
@@ -331,7 +335,9 @@ pub fn sample(
                 over_relaxation: cfg.over_relaxation,
             };
             let r = if cfg.capacity {
-                cvt::capacity_constrained(&grid, init, n, &params, &mut rng, progress, cancel)?
+                cvt::capacity_constrained(
+                    &grid, init, n, &params, cfg.polish, &mut rng, progress, cancel,
+                )?
             } else {
                 cvt::lloyd(&grid, init, &params, progress, cancel)?
             };

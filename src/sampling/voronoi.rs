@@ -67,6 +67,15 @@ impl Moments {
         self.sxy += o.sxy;
     }
 
+    fn sub(&mut self, o: &Moments) {
+        self.m -= o.m;
+        self.mx -= o.mx;
+        self.my -= o.my;
+        self.sxx -= o.sxx;
+        self.syy -= o.syy;
+        self.sxy -= o.sxy;
+    }
+
     fn scale(&mut self, s: f64) {
         self.m *= s;
         self.mx *= s;
@@ -97,10 +106,15 @@ const GHOST: u32 = u32::MAX;
 #[error("triangulation failed: {0}")]
 pub struct TessellationError(pub String);
 
-/// Moments of every site's clipped Voronoi cell. A site that coincides with
-/// an earlier one gets an empty cell (zero moments).
-pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, TessellationError> {
-    let (wmm, hmm) = (grid.width_mm, grid.height_mm);
+type Tri = DelaunayTriangulation<Site>;
+
+/// Delaunay triangulation of the sites plus four ghosts, and the
+/// circumcentre of every inner face (indexed by face).
+fn triangulate(
+    sites: &[[f64; 2]],
+    wmm: f64,
+    hmm: f64,
+) -> Result<(Tri, Vec<[f64; 2]>), TessellationError> {
     let (cx, cy) = (wmm / 2.0, hmm / 2.0);
     // Far enough that no fabric point is nearer to a ghost than to any site.
     let l = 10.0 * wmm.max(hmm);
@@ -127,36 +141,180 @@ pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, Tes
         centres[f.fix().index()] = circumcentre([a.x, a.y], [b.x, b.y], [c.x, c.y]);
     }
 
-    let handles: Vec<_> = tri.fixed_vertices().collect();
-    let per_vertex: Vec<(u32, Moments)> = handles
+    Ok((tri, centres))
+}
+
+/// Moments of every site's clipped Voronoi cell. A site that coincides with
+/// an earlier one gets an empty cell (zero moments).
+pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, TessellationError> {
+    let (wmm, hmm) = (grid.width_mm, grid.height_mm);
+    let (tri, centres) = triangulate(sites, wmm, hmm)?;
+    // Each Voronoi edge is integrated once, added to the cell on its left
+    // and subtracted from the cell on its right (they traverse it in
+    // opposite directions). Of the fabric's border only the right side
+    // x = W contributes: the integrands vanish at x = 0 and dy = 0 on the
+    // top and bottom.
+    let edges: Vec<_> = tri.fixed_undirected_edges().collect();
+    let per_edge: Vec<(u32, u32, Moments, [f64; 2])> = edges
         .par_iter()
-        .map_init(
-            || (Vec::with_capacity(16), Vec::with_capacity(24)),
-            |(poly, tmp), &h| {
-                let v = tri.vertex(h);
-                let idx = v.data().idx;
-                if idx == GHOST {
-                    return (GHOST, Moments::default());
-                }
-                poly.clear();
-                for e in v.out_edges() {
-                    match e.face().as_inner() {
-                        Some(f) => poly.push(centres[f.fix().index()]),
-                        // Cannot happen inside the ghost square; an
-                        // unbounded cell would be unusable anyway.
-                        None => return (idx, Moments::default()),
-                    }
-                }
-                clip_to_rect(poly, tmp, wmm, hmm);
-                (idx, integrate_polygon(grid, poly))
-            },
-        )
+        .filter_map(|&ue| {
+            let d = tri.directed_edge(ue.as_directed());
+            let (i, j) = (d.from().data().idx, d.to().data().idx);
+            if i == GHOST && j == GHOST {
+                return None;
+            }
+            let left = d.face().as_inner()?;
+            let right = d.rev().face().as_inner()?;
+            // Cell i is traversed counter-clockwise: from the circumcentre
+            // of the face right of i→j to the one left of it.
+            let a = centres[right.fix().index()];
+            let b = centres[left.fix().index()];
+            let (a, b, on_right) = clip_segment(a, b, wmm, hmm)?;
+            let mut m = Moments::default();
+            integrate_edge(grid, a, b, &mut m);
+            Some((i, j, m, on_right))
+        })
         .collect();
     let mut out = vec![Moments::default(); sites.len()];
-    for (idx, m) in per_vertex {
-        if idx != GHOST {
-            out[idx as usize] = m;
+    let mut cuts: Vec<f64> = vec![0.0, hmm];
+    for (i, j, m, on_right) in &per_edge {
+        if *i != GHOST {
+            out[*i as usize].add(m);
         }
+        if *j != GHOST {
+            out[*j as usize].sub(m);
+        }
+        cuts.extend(on_right.iter().filter(|y| y.is_finite()));
+    }
+    cuts.sort_by(f64::total_cmp);
+    for w in cuts.windows(2) {
+        let (ya, yb) = (w[0], w[1]);
+        if yb <= ya {
+            continue;
+        }
+        let probe = Point2::new(wmm, 0.5 * (ya + yb));
+        if let Some(v) = tri.nearest_neighbor(probe)
+            && v.data().idx != GHOST
+        {
+            let mut m = Moments::default();
+            integrate_right_border(grid, ya, yb, &mut m);
+            out[v.data().idx as usize].add(&m);
+        }
+    }
+    Ok(out)
+}
+
+/// Clip segment ab to [0, w] × [0, h] (Liang–Barsky). Returns the clipped
+/// segment and the y of any end that was cut at x = w (NaN otherwise).
+fn clip_segment(
+    a: [f64; 2],
+    b: [f64; 2],
+    w: f64,
+    h: f64,
+) -> Option<([f64; 2], [f64; 2], [f64; 2])> {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    let (mut cut0, mut cut1) = (false, false);
+    // (p, q, is the x = w side)
+    for (p, q, right) in [
+        (-dx, a[0], false),
+        (dx, w - a[0], true),
+        (-dy, a[1], false),
+        (dy, h - a[1], false),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+            continue;
+        }
+        let r = q / p;
+        if p < 0.0 {
+            if r > t1 {
+                return None;
+            }
+            if r > t0 {
+                t0 = r;
+                cut0 = right;
+            }
+        } else {
+            if r < t0 {
+                return None;
+            }
+            if r < t1 {
+                t1 = r;
+                cut1 = right;
+            }
+        }
+    }
+    if t1 <= t0 {
+        return None;
+    }
+    let mut pa = [a[0] + t0 * dx, a[1] + t0 * dy];
+    let mut pb = [a[0] + t1 * dx, a[1] + t1 * dy];
+    for (p, cut) in [(&mut pa, cut0), (&mut pb, cut1)] {
+        p[0] = p[0].clamp(0.0, w);
+        p[1] = p[1].clamp(0.0, h);
+        if cut {
+            p[0] = w;
+        }
+    }
+    let ys = [
+        if cut0 { pa[1] } else { f64::NAN },
+        if cut1 { pb[1] } else { f64::NAN },
+    ];
+    Some((pa, pb, ys))
+}
+
+/// ∫ over x = W, y from ya up to yb, of (P, Q, R, yP, y²P, yQ) dy: row
+/// totals are constant within a pixel row, so each row piece is exact.
+fn integrate_right_border(grid: &Grid, ya: f64, yb: f64, acc: &mut Moments) {
+    let ph = grid.px_h;
+    let j0 = ((ya / ph).floor().max(0.0) as usize).min(grid.h - 1);
+    let j1 = ((yb / ph).ceil().max(1.0) as usize).min(grid.h);
+    for j in j0..j1 {
+        let lo = ya.max(j as f64 * ph);
+        let hi = yb.min((j + 1) as f64 * ph);
+        if hi <= lo {
+            continue;
+        }
+        let [c, d, e, _] = grid.rows[j * (grid.w + 1) + grid.w];
+        let l = hi - lo;
+        let y1 = (hi * hi - lo * lo) / 2.0;
+        let y2 = (hi * hi * hi - lo * lo * lo) / 3.0;
+        acc.m += c * l;
+        acc.mx += d * l;
+        acc.my += c * y1;
+        acc.sxx += e * l;
+        acc.syy += c * y2;
+        acc.sxy += d * y1;
+    }
+}
+
+/// Moments of every site's clipped cell computed cell by cell (polygon of
+/// circumcentres, Sutherland–Hodgman, Green): the slow, obviously-correct
+/// path the edge-based [`cell_moments`] is tested against.
+pub fn cell_moments_by_polygon(
+    grid: &Grid,
+    sites: &[[f64; 2]],
+) -> Result<Vec<Moments>, TessellationError> {
+    let (wmm, hmm) = (grid.width_mm, grid.height_mm);
+    let (tri, centres) = triangulate(sites, wmm, hmm)?;
+    let mut out = vec![Moments::default(); sites.len()];
+    let (mut poly, mut tmp) = (Vec::new(), Vec::new());
+    for v in tri.vertices() {
+        let idx = v.data().idx;
+        if idx == GHOST {
+            continue;
+        }
+        poly.clear();
+        for e in v.out_edges() {
+            if let Some(f) = e.face().as_inner() {
+                poly.push(centres[f.fix().index()]);
+            }
+        }
+        clip_to_rect(&mut poly, &mut tmp, wmm, hmm);
+        out[idx as usize] = integrate_polygon(grid, &poly);
     }
     Ok(out)
 }
@@ -350,6 +508,40 @@ mod tests {
         assert!(close(m.mx, 1.0 / 3.0, 1e-12), "{m:?}");
         // ∫y: ∫₀¹ (1 − x/2)²/2 dx = (1/2)(1 − 1/2 + 1/12) = 7/24.
         assert!(close(m.my, 7.0 / 24.0, 1e-12), "{m:?}");
+    }
+
+    #[test]
+    fn edge_based_moments_equal_cell_by_cell_polygons() {
+        let rho: Vec<f64> = (0..37 * 23)
+            .map(|k| ((k * 53) % 97) as f64 / 96.0)
+            .collect();
+        let g = Grid::from_values(37, 23, 70.0, 40.0, rho);
+        let sites: Vec<[f64; 2]> = (1..400)
+            .map(|k| {
+                let t = k as f64;
+                [
+                    (t * 0.618_033_988_7).fract() * 70.0,
+                    (t * 0.754_877_666_2).fract() * 40.0,
+                ]
+            })
+            .collect();
+        let fast = cell_moments(&g, &sites).unwrap();
+        let slow = cell_moments_by_polygon(&g, &sites).unwrap();
+        for (k, (a, b)) in fast.iter().zip(&slow).enumerate() {
+            for (x, y) in [
+                (a.m, b.m),
+                (a.mx, b.mx),
+                (a.my, b.my),
+                (a.sxx, b.sxx),
+                (a.syy, b.syy),
+                (a.sxy, b.sxy),
+            ] {
+                assert!(
+                    (x - y).abs() <= 1e-9 * (1.0 + y.abs()) * 1e3,
+                    "site {k}: {a:?} vs {b:?}"
+                );
+            }
+        }
     }
 
     #[test]
