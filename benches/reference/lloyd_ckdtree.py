@@ -2,7 +2,7 @@
 usually written (discrete: one sample per pixel centre, weight rho).
 
     python lloyd_ckdtree.py MAP.png N ITERATIONS OUT.csv [--seed S]
-    python lloyd_ckdtree.py --energy MAP.png POINTS.csv
+    python lloyd_ckdtree.py --energy MAP.png POINTS.csv [SUPERSAMPLING]
 
 The first form samples N points by rejection sampling against rho, runs
 ITERATIONS Lloyd steps (nearest-site assignment with cKDTree, centroids by
@@ -11,7 +11,7 @@ wall time for the work (excluding interpreter start) on stderr.
 
 The second form is the shared, independent energy evaluator used to compare
 any point set: E = sum over evaluation samples of rho * |x - nearest site|^2
-* dA, on a 4 x 4 supersampled grid of the piecewise-constant pixel density
+* dA, on a 4 x 4 (default) supersampled grid of the piecewise-constant pixel density
 (so neither implementation's own integrator is trusted).
 """
 import os
@@ -83,7 +83,8 @@ def main(argv):
     if argv[0] == "--energy":
         rho = density(argv[1])
         pts = np.loadtxt(argv[2], delimiter=",", skiprows=1, ndmin=2)
-        print(f"{energy(rho, pts):.6f}")
+        ss = int(argv[3]) if len(argv) > 3 else 4
+        print(f"{energy(rho, pts, ss):.6f}")
         return
     path, n, iterations, out = argv[0], int(argv[1]), int(argv[2]), argv[3]
     seed = int(argv[5]) if len(argv) > 5 and argv[4] == "--seed" else 0

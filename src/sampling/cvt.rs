@@ -17,9 +17,13 @@
 //!   §1.6): Lloyd alone keeps the allocation of its initial sample and
 //!   flattens it slightly (notes §1.5). The LBG phase splits cells whose
 //!   mass exceeds the target capacity M/N by more than half the hysteresis
-//!   and removes cells below it, with a hysteresis that grows each round,
-//!   until no cell changes; the count is then set to exactly N by splitting
-//!   the heaviest / removing the lightest cells, and Lloyd polishes.
+//!   and removes cells below it (band ±20 %, widening slowly after eight
+//!   rounds so the rounds end) until no cell changes; the count is then set
+//!   to exactly N by splitting the heaviest / removing the lightest cells,
+//!   and a few Lloyd steps (`SampleConfig::polish`, 5) smooth the result.
+//!   More polish lowers the energy but drifts the allocation back toward
+//!   plain Lloyd's (measured on the circles map: exponent 0.97 after 0
+//!   polish steps, 0.96 after 5, 0.90 after 20, 0.75 after 200).
 //!
 //! Not an optimal-quantiser solver (no Newton/L-BFGS): the linear Lloyd
 //! rate is accepted, made cheap per iteration instead.
@@ -258,6 +262,7 @@ pub fn capacity_constrained(
     // Band [C(1 − h/2), C(1 + h/2)]; it widens slowly so the rounds end.
     let mut hysteresis: f64 = 0.4;
     let lbg_cap = params.max_iterations.saturating_sub(polish).max(1);
+    let mut stable = false;
     while iterations < lbg_cap {
         if cancel.load(Ordering::Relaxed) {
             return Err(SampleError::Cancelled);
@@ -299,6 +304,7 @@ pub fn capacity_constrained(
         }
         z = next;
         if changed == 0 {
+            stable = true;
             break;
         }
         if iterations > 8 {
@@ -369,5 +375,8 @@ pub fn capacity_constrained(
     };
     let mut r = lloyd(grid, z, &rest, progress, cancel)?;
     r.iterations += iterations;
+    // Converged means the capacity phase settled (no cell split or
+    // removed); the polish is a fixed, short smoothing.
+    r.converged = stable;
     Ok(r)
 }

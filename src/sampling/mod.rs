@@ -154,7 +154,8 @@ pub struct SampleOutput {
     pub method: SamplingMethod,
     /// Voronoi evaluations run (0 for dither and stratified).
     pub iterations: usize,
-    /// CVT: a tolerance was met before the iteration cap.
+    /// CVT: a tolerance was met before the iteration cap (with `capacity`:
+    /// the capacity phase settled, no cell split or removed).
     pub converged: bool,
     /// CVT energy of the final points (clipped cells, exact): ρ·mm⁴.
     pub energy: Option<f64>,
