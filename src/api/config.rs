@@ -86,6 +86,11 @@ pub struct ServiceConfig {
     pub api_keys: Vec<String>,
     /// How long in-flight requests get to finish after SIGTERM.
     pub shutdown_grace: Duration,
+    /// `postgres://…` to put jobs and their queue in PostgreSQL (replicas
+    /// share it); `None`: the SQLite file in `data_dir`.
+    pub database: Option<String>,
+    /// Bounds and timings of durable jobs.
+    pub jobs: crate::jobs::JobsConfig,
 }
 
 impl Default for ServiceConfig {
@@ -98,6 +103,8 @@ impl Default for ServiceConfig {
             cors_origins: Vec::new(),
             api_keys: Vec::new(),
             shutdown_grace: Duration::from_secs(60),
+            database: None,
+            jobs: crate::jobs::JobsConfig::default(),
         }
     }
 }

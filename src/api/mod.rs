@@ -13,6 +13,7 @@ pub mod config;
 pub mod cpu;
 pub mod examples;
 pub mod extract;
+pub mod jobs;
 pub mod metrics;
 pub mod openapi;
 pub mod ops;
@@ -53,6 +54,8 @@ pub struct AppState {
     pub keys: auth::ApiKeys,
     /// Raised when shutdown starts: `/readyz` turns 503 so balancers drain us.
     pub draining: Draining,
+    /// Durable jobs (`/v1/jobs`), on the same database as the store.
+    pub jobs: crate::jobs::JobSystem,
 }
 
 /// Shutdown has begun.
@@ -79,14 +82,33 @@ pub enum ServeError {
     },
     #[error("server: {0}")]
     Io(#[from] std::io::Error),
+    #[error("jobs: {0}")]
+    Jobs(#[from] crate::jobs::JobError),
 }
 
 impl AppState {
     /// Validate the configuration and open the store.
     pub async fn new(config: ServiceConfig) -> Result<Self, ServeError> {
+        let runners = crate::jobs::kinds::available();
+        Self::with_job_runners(config, runners).await
+    }
+
+    /// [`AppState::new`] with the given job kinds (tests plug in their own).
+    pub async fn with_job_runners(
+        config: ServiceConfig,
+        runners: Vec<Arc<dyn crate::jobs::JobRunner>>,
+    ) -> Result<Self, ServeError> {
         config.validate()?;
         let store = Store::open_sqlite(&config.data_dir, config.retention.clone()).await?;
+        let jobs = crate::jobs::open(
+            config.database.as_deref(),
+            &config.data_dir,
+            config.jobs.clone(),
+            runners,
+        )
+        .await?;
         Ok(AppState {
+            jobs,
             cpu: cpu::CpuPool::new(config.limits.cpu_slots, config.limits.cpu_queue),
             keys: auth::ApiKeys::new(&config.api_keys),
             config: Arc::new(config),
@@ -105,6 +127,7 @@ fn v1_routes(state: &AppState) -> Router<AppState> {
     Router::new()
         .route("/v1/examples", get(examples::list))
         .route("/v1/examples/{file}", get(examples::png))
+        .merge(jobs::routes())
         .route_layer(from_fn_with_state(state.keys.clone(), auth::require_key))
 }
 
@@ -196,6 +219,8 @@ where
     F: Future<Output = ()> + Send + 'static,
 {
     let sweeper = tokio::spawn(sweep_loop(state.store.clone()));
+    let job_workers = state.jobs.start();
+    let jobs = state.jobs.clone();
     let app = router(state.clone());
     let draining = state.draining.clone();
     let cpu = state.cpu.clone();
@@ -206,6 +231,9 @@ where
         tracing::info!("shutdown requested: draining in-flight requests");
         draining.0.store(true, Ordering::SeqCst);
         cpu.close();
+        // Running jobs stop at their next check and are released to the
+        // next worker, resuming from their last checkpoint.
+        jobs.shutdown();
         started_tx.notify_one();
     };
     let server = axum::serve(listener, app).with_graceful_shutdown(signal);
@@ -218,6 +246,7 @@ where
         }
     };
     sweeper.abort();
+    let _ = tokio::time::timeout(Duration::from_secs(10), job_workers).await;
     state.store.close().await;
     tracing::info!("stopped");
     result

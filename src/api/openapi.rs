@@ -54,7 +54,9 @@ impl Modify for BearerAuth {
 
 /// The document.
 pub fn spec() -> utoipa::openapi::OpenApi {
-    ApiDoc::openapi()
+    let mut doc = ApiDoc::openapi();
+    doc.merge(super::jobs::JobsDoc::openapi());
+    doc
 }
 
 /// The document as committed: pretty JSON and a final newline.

@@ -11,6 +11,7 @@
 
 mod export;
 mod inspect;
+mod jobs;
 mod maps;
 mod plan;
 mod sample;
@@ -46,6 +47,9 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Plan stitches from maps or points: plan.json (+ preview PNGs).
     Plan(Box<plan::PlanArgs>),
+    /// Client of a server's durable jobs (/v1/jobs).
+    #[command(subcommand)]
+    Jobs(jobs::JobsCommand),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -75,6 +79,7 @@ pub fn run() -> ExitCode {
         Command::Export(args) => export::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Plan(args) => plan::run(*args),
+        Command::Jobs(cmd) => jobs::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

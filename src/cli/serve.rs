@@ -77,6 +77,8 @@ pub struct ServeArgs {
     /// Log format on stderr.
     #[arg(long, value_enum, default_value = "text")]
     log_format: LogFormat,
+    #[command(flatten)]
+    jobs: super::jobs::JobServeArgs,
 }
 
 fn seconds(arg: &str, v: f64, max: f64) -> Result<Duration, CliError> {
@@ -149,6 +151,8 @@ fn config(a: &ServeArgs) -> Result<ServiceConfig, CliError> {
         cors_origins: a.cors_origin.clone(),
         api_keys: keys,
         shutdown_grace: seconds("--shutdown-grace-s", a.shutdown_grace_s, 3600.0)?,
+        database: a.jobs.database.clone(),
+        jobs: a.jobs.config()?,
     };
     cfg.validate().map_err(|e| {
         let arg = match e.field {

@@ -13,6 +13,7 @@
 //! themselves (they are library functions the runners call).
 
 pub mod db;
+pub mod kinds;
 pub mod model;
 mod queue;
 pub mod runner;
@@ -22,3 +23,21 @@ pub use db::{JobDb, ListFilter};
 pub use model::{JobError, JobKind, JobProblem, JobRecord, JobStatus, Progress};
 pub use runner::{Artefact, Checkpoint, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
 pub use system::{JobSystem, JobsConfig, SubmitRequest, Submitted, now_ms};
+
+/// Open (and migrate) the job database and build the job system: the
+/// PostgreSQL database at `database` when given, else the SQLite file
+/// `anistitch.sqlite` in `data_dir`, beside the service's store.
+pub async fn open(
+    database: Option<&str>,
+    data_dir: &std::path::Path,
+    config: JobsConfig,
+    runners: Vec<std::sync::Arc<dyn JobRunner>>,
+) -> Result<JobSystem, JobError> {
+    let url = match database {
+        Some(url) => url.to_string(),
+        None => format!("sqlite://{}", data_dir.join("anistitch.sqlite").display()),
+    };
+    let db = JobDb::connect(&url).await?;
+    db.migrate().await?;
+    JobSystem::new(db, config, runners)
+}

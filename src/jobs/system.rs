@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use tokio_util::sync::CancellationToken;
 
 /// Bounds and timings of the job system. Every field has a safe default.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct JobsConfig {
     /// Most jobs waiting in `enqueued`; beyond it submission answers 429.
     pub max_queued: u64,

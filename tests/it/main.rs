@@ -13,6 +13,7 @@ mod export_cli;
 mod export_fuzz;
 mod export_oracle;
 mod export_props;
+mod jobs_api;
 mod jobs_core;
 mod jobs_support;
 mod support;
