@@ -396,16 +396,14 @@ async fn watch(c: &Client, id: &str) -> CliResult {
                     bar.set_message(best);
                 }
                 match ev.event.as_str() {
-                    "progress" => {
-                        if bar.is_hidden() {
-                            eprintln!(
-                                "{} generation {}/{} best_loss {}",
-                                job["status"].as_str().unwrap_or("?"),
-                                p["generation"],
-                                p["max_generations"],
-                                p["best_loss"]
-                            );
-                        }
+                    "progress" if bar.is_hidden() => {
+                        eprintln!(
+                            "{} generation {}/{} best_loss {}",
+                            job["status"].as_str().unwrap_or("?"),
+                            p["generation"],
+                            p["max_generations"],
+                            p["best_loss"]
+                        );
                     }
                     "succeeded" => {
                         bar.finish_and_clear();
