@@ -18,6 +18,7 @@ pub mod needle;
 pub mod pipeline;
 pub mod planning;
 pub mod sampling;
+pub mod sim;
 
 pub use export::{
     ExportConfig, ExportError, Exported, Format, SafetyReport, export, safety_report,

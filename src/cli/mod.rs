@@ -16,6 +16,7 @@ mod maps;
 mod plan;
 mod sample;
 mod serve;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::path::Path;
@@ -50,6 +51,8 @@ enum Command {
     /// Client of a server's durable jobs (/v1/jobs).
     #[command(subcommand)]
     Jobs(jobs::JobsCommand),
+    /// Static equilibrium of the cloth under a table or cube (result.json, PNG).
+    Simulate(simulate::SimulateArgs),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -80,6 +83,7 @@ pub fn run() -> ExitCode {
         Command::Inspect(args) => inspect::run(args),
         Command::Plan(args) => plan::run(*args),
         Command::Jobs(cmd) => jobs::run(cmd),
+        Command::Simulate(args) => simulate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

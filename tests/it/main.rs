@@ -16,4 +16,5 @@ mod export_props;
 mod jobs_api;
 mod jobs_core;
 mod jobs_support;
+mod cli_simulate;
 mod support;

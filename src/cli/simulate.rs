@@ -1,0 +1,242 @@
+//! `anistitch simulate`: the cloth equilibrium of a scenario, written as
+//! result.json (and optionally a shaded PNG).
+//!
+//! Reads the map files, refuses maps of the wrong kind (a grey image given
+//! as a direction map, a normal-map-coloured image given as a density map),
+//! times the solve, and writes the files. Everything else is `anistitch::sim`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
+use anistitch::sim::{
+    self, ClothSpec, Scenario, SimError, SimInput, SolverKind, StiffnessModel,
+    render::RenderOptions,
+};
+use clap::{Args, ValueEnum};
+
+use super::{CliError, CliResult, read_input, write_output};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ScenarioArg {
+    /// A table with two short legs on the middle of the cloth.
+    Table,
+    /// A cube near the left edge.
+    Cube,
+    /// The cloth alone.
+    Cloth,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum StiffnessArg {
+    /// Physically consistent: density scales the stitch's stiffening along n.
+    Default,
+    /// Thesis eq. 3.12 as printed.
+    Thesis,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum SolverArg {
+    Newton,
+    /// Damped explicit time stepping to rest (the reference).
+    Stepping,
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    #[arg(long, value_enum)]
+    scenario: ScenarioArg,
+    /// Density map PNG (dark = dense). Without it: no embroidery.
+    #[arg(long)]
+    density: Option<PathBuf>,
+    /// Direction map PNG (n = 2·rgb/255 − 1). Without it: isotropic.
+    #[arg(long)]
+    direction: Option<PathBuf>,
+    /// ω in [0, 1] everywhere (default: the direction map's blue channel).
+    #[arg(long)]
+    omega: Option<f64>,
+    #[arg(long, value_enum, default_value = "default")]
+    stiffness: StiffnessArg,
+    /// Particles per side of the lattice.
+    #[arg(long, default_value_t = 30)]
+    lattice: usize,
+    /// Base spring stiffness k_b (N/m).
+    #[arg(long)]
+    k_base: Option<f64>,
+    /// Scale of the maps' contribution k_m (N/m).
+    #[arg(long)]
+    k_map: Option<f64>,
+    #[arg(long, value_enum, default_value = "newton")]
+    solver: SolverArg,
+    /// Output JSON.
+    #[arg(long)]
+    out: PathBuf,
+    /// Also draw the equilibrium as a PNG.
+    #[arg(long)]
+    render: Option<PathBuf>,
+}
+
+/// A grey PNG has r = g = b everywhere: as a direction map it would mean a
+/// diagonal axis of varying length everywhere, never what a designer means.
+/// A density map whose pixels are mostly strongly coloured is most likely a
+/// direction map (colour density maps are converted to grey, so this only
+/// refuses images where colour dominates).
+fn check_kind(arg: &str, bytes: &[u8], want_direction: bool) -> Result<(), CliError> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| CliError::new(arg, format!("not a readable PNG: {e}")))?
+        .to_rgba8();
+    let px = img.pixels().count().max(1);
+    let chroma = |p: &image::Rgba<u8>| {
+        let [r, g, b, _] = p.0;
+        r.max(g).max(b) - r.min(g).min(b)
+    };
+    if want_direction {
+        if img.pixels().all(|p| chroma(p) <= 2) {
+            return Err(CliError::new(
+                arg,
+                "this is a grey image, which is a density map; a direction map is RGB with n = 2·(r, g)/255 − 1",
+            ));
+        }
+    } else {
+        let coloured = img.pixels().filter(|p| chroma(p) > 60).count();
+        if coloured * 2 > px {
+            return Err(CliError::new(
+                arg,
+                format!(
+                    "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
+                    100 * coloured / px
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn sim_error(e: SimError) -> CliError {
+    match &e {
+        SimError::Invalid { field, .. } => {
+            let arg = match *field {
+                "lattice" => "--lattice",
+                "k_base" => "--k-base",
+                "k_map" => "--k-map",
+                "omega" => "--omega",
+                _ => "--scenario",
+            };
+            CliError::new(arg, e)
+        }
+        SimError::Stiffness { .. } | SimError::StiffnessLength { .. } => {
+            CliError::new("--k-base", e)
+        }
+        _ => CliError::new("simulate", e),
+    }
+}
+
+pub fn run(a: SimulateArgs) -> CliResult {
+    let limits = DecodeLimits::default();
+    let fabric = FabricSize::default();
+    let density = match &a.density {
+        Some(p) => {
+            let bytes = read_input("--density", p)?;
+            check_kind("--density", &bytes, false)?;
+            Some(
+                DensityMap::from_png(&bytes, fabric, &limits)
+                    .map_err(|e| CliError::new("--density", e))?,
+            )
+        }
+        None => None,
+    };
+    let direction = match &a.direction {
+        Some(p) => {
+            let bytes = read_input("--direction", p)?;
+            check_kind("--direction", &bytes, true)?;
+            Some(
+                DirectionMap::from_png(&bytes, fabric, &limits)
+                    .map_err(|e| CliError::new("--direction", e))?,
+            )
+        }
+        None => None,
+    };
+    let mut cloth = ClothSpec {
+        lattice: a.lattice,
+        ..ClothSpec::default()
+    };
+    if let Some(k) = a.k_base {
+        cloth.k_base = k;
+    }
+    if let Some(k) = a.k_map {
+        cloth.k_map = k;
+    }
+    let mut input = SimInput::new(match a.scenario {
+        ScenarioArg::Table => Scenario::table(),
+        ScenarioArg::Cube => Scenario::cube(),
+        ScenarioArg::Cloth => Scenario::Cloth,
+    });
+    input.cloth = cloth;
+    input.density = density.as_ref();
+    input.direction = direction.as_ref();
+    input.omega = a.omega;
+    input.stiffness = match a.stiffness {
+        StiffnessArg::Default => StiffnessModel::Default,
+        StiffnessArg::Thesis => StiffnessModel::Thesis,
+    };
+    input.solver.kind = match a.solver {
+        SolverArg::Newton => SolverKind::Newton,
+        SolverArg::Stepping => SolverKind::Stepping,
+    };
+    let t0 = Instant::now();
+    let result = sim::simulate(&input).map_err(sim_error)?;
+    let solve_time = t0.elapsed().as_secs_f64();
+    let mut json = serde_json::to_value(&result)
+        .map_err(|e| CliError::new("--out", format!("cannot encode the result: {e}")))?;
+    if let serde_json::Value::Object(m) = &mut json {
+        m.insert("solve_time_s".into(), serde_json::json!(solve_time));
+        m.insert("stiffness_model".into(), serde_json::json!(input.stiffness));
+        let (kmin, kmax) = result
+            .stiffness
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        m.insert(
+            "spring_stiffness".into(),
+            serde_json::json!({ "count": result.stiffness.len(), "min": kmin, "max": kmax }),
+        );
+    }
+    let text = serde_json::to_string_pretty(&json)
+        .map_err(|e| CliError::new("--out", format!("cannot encode the result: {e}")))?;
+    write_output("--out", &a.out, text.as_bytes())?;
+    if let Some(path) = &a.render {
+        let png = sim::render::render_png(&input, &result, &RenderOptions::default())
+            .map_err(|e| CliError::new("--render", e))?;
+        write_output("--render", path, &png)?;
+    }
+    if let Some(b) = &result.body {
+        println!(
+            "{}: tilt {:.2}° after {} {} (residual {:.1e}, {:.3} s)",
+            result.scenario,
+            b.tilt_deg,
+            result.iterations,
+            if result.solver == SolverKind::Newton {
+                "iterations"
+            } else {
+                "steps"
+            },
+            result.residual,
+            solve_time
+        );
+    } else {
+        println!(
+            "{}: {} {} (residual {:.1e}, {:.3} s)",
+            result.scenario,
+            result.iterations,
+            if result.solver == SolverKind::Newton {
+                "iterations"
+            } else {
+                "steps"
+            },
+            result.residual,
+            solve_time
+        );
+    }
+    Ok(())
+}

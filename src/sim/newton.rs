@@ -1,0 +1,340 @@
+//! Static equilibrium by Newton's method on the total potential (notes §1).
+//!
+//! Each iteration factors the exact Hessian plus μM (M the lumped mass
+//! matrix; μM is one implicit-Euler step of pseudo-time h = 1/√μ, which
+//! makes the flat start's zero out-of-plane stiffness invertible). Only when
+//! that Cholesky fails are the compressed springs' blocks clamped and the
+//! contact taken by Gauss–Newton ("project on demand": always projecting
+//! makes convergence linear on a sagging sheet). μ starts at μ₀, drops ×0.1
+//! after each full step (to exactly 0 below 1e-8, so the last iterations are
+//! pure Newton and converge quadratically) and grows ×10 after a shortened
+//! one. The step is Armijo-backtracked on Π, with the round-off guard: a full
+//! step whose energy change is below round-off (|ΔΠ| ≤ 1e-13 |Π|) is
+//! accepted, since near the solution plain Armijo rejects good steps.
+//!
+//! The sparse Cholesky is faer's, with the symbolic factorisation (AMD
+//! ordering, elimination tree) computed once per sparsity pattern and kept
+//! in a [`Workspace`]. Not here: the model's energy (`model`), the
+//! time-stepping reference (`stepping`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use faer::Side;
+use faer::col::ColMut;
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+
+use super::model::{HessianKind, Model, Pattern, State};
+use super::{NewtonConfig, SimError, SolverKind};
+
+/// Reusable per-thread buffers: the Hessian pattern, its symbolic
+/// factorisation and value arrays. Reusing one across solves of the same
+/// lattice and scenario skips the symbolic analysis; any other model simply
+/// rebuilds it. Not shared between threads (give each rayon worker its own,
+/// e.g. with `map_init`).
+#[derive(Default)]
+pub struct Workspace {
+    cache: Option<Cached>,
+    /// For the cloth-alone warm start of a body scenario.
+    cloth: Option<Box<Workspace>>,
+}
+
+struct Cached {
+    key: PatternKey,
+    pattern: Pattern,
+    symbolic: SymbolicLlt<usize>,
+    diag: Vec<usize>,
+    vals: Vec<f64>,
+}
+
+#[derive(PartialEq)]
+struct PatternKey {
+    ndof: usize,
+    pinned: Vec<bool>,
+    springs: Vec<(usize, usize)>,
+    body: bool,
+}
+
+impl PatternKey {
+    fn of(m: &Model) -> PatternKey {
+        PatternKey {
+            ndof: m.ndof(),
+            pinned: (0..m.n_particles()).map(|p| m.is_pinned(p)).collect(),
+            springs: m.springs.iter().map(|s| (s.i, s.j)).collect(),
+            body: m.body.is_some(),
+        }
+    }
+}
+
+impl Workspace {
+    pub fn new() -> Workspace {
+        Workspace::default()
+    }
+
+    fn prepare(&mut self, m: &Model) -> Result<&mut Cached, SimError> {
+        let key = PatternKey::of(m);
+        if self.cache.as_ref().is_none_or(|c| c.key != key) {
+            let pattern = Pattern::new(m);
+            let n = pattern.n;
+            let sym = SymbolicSparseColMatRef::new_checked(
+                n,
+                n,
+                &pattern.col_ptr,
+                None,
+                &pattern.row_idx,
+            );
+            let symbolic = SymbolicLlt::try_new(sym, Side::Lower)
+                .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
+            let diag = (0..n).map(|i| pattern.slot(i, i)).collect();
+            let vals = vec![0.0; pattern.nnz()];
+            self.cache = Some(Cached {
+                key,
+                pattern,
+                symbolic,
+                diag,
+                vals,
+            });
+        }
+        Ok(self.cache.as_mut().expect("cache filled above"))
+    }
+}
+
+impl Cached {
+    fn factor(&self) -> Option<Llt<usize, f64>> {
+        let n = self.pattern.n;
+        let sym = SymbolicSparseColMatRef::new_checked(
+            n,
+            n,
+            &self.pattern.col_ptr,
+            None,
+            &self.pattern.row_idx,
+        );
+        let mat = SparseColMatRef::new(sym, &self.vals);
+        Llt::try_new_with_symbolic(self.symbolic.clone(), mat, Side::Lower).ok()
+    }
+}
+
+/// What a converged solve returns.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    pub state: State,
+    pub iterations: usize,
+    /// Scaled residual (max over DoFs of |∂Π/∂q| / weight) after each
+    /// iteration, starting with the initial state's.
+    pub history: Vec<f64>,
+    pub residual: f64,
+    /// |∇Π|∞ in newtons (N·m for rotations).
+    pub residual_abs: f64,
+    pub energy: f64,
+    /// Iterations that had to clamp the Hessian.
+    pub projected: usize,
+    pub solver: SolverKind,
+}
+
+/// Per-DoF force scale for the stopping test: the weights, or (without
+/// gravity) the initial residual.
+pub(crate) fn residual_scale(m: &Model, g0: &[f64]) -> Vec<f64> {
+    let g0max = g0.iter().fold(0.0f64, |a, &v| a.max(v.abs())).max(1e-300);
+    m.dof_weight()
+        .into_iter()
+        .map(|w| if w > 0.0 { w } else { g0max })
+        .collect()
+}
+
+pub(crate) fn scaled_residual(g: &[f64], scale: &[f64]) -> f64 {
+    g.iter()
+        .zip(scale)
+        .fold(0.0f64, |a, (&v, &s)| a.max(v.abs() / s))
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |a, &x| a.max(x.abs()))
+}
+
+/// Solve ∇Π = 0 from `start` (the flat cloth by default).
+pub fn solve(
+    ws: &mut Workspace,
+    m: &Model,
+    k: &[f64],
+    cfg: &NewtonConfig,
+    start: Option<State>,
+    cancel: Option<&AtomicBool>,
+) -> Result<Solution, SimError> {
+    let n = m.ndof();
+    let mut s = match start {
+        Some(s) => s,
+        None => warm_start(ws, m, k, cfg, cancel)?,
+    };
+    let mass = m.dof_mass();
+    let mut g = vec![0.0; n];
+    let mut e = m.gradient(k, &s, &mut g);
+    if !e.is_finite() {
+        return Err(SimError::NotConverged {
+            solver: SolverKind::Newton,
+            iterations: 0,
+            residual: f64::INFINITY,
+            tol: cfg.tol,
+            reason: "the start state has non-finite energy".into(),
+        });
+    }
+    let scale = residual_scale(m, &g);
+    let mut residual = scaled_residual(&g, &scale);
+    let mut history = vec![residual];
+    let cache = ws.prepare(m)?;
+    let mut mu = cfg.mu0;
+    let mut d = vec![0.0; n];
+    let mut projected = 0;
+    let mut it = 0;
+    while residual > cfg.tol {
+        if it >= cfg.max_iterations {
+            return Err(SimError::NotConverged {
+                solver: SolverKind::Newton,
+                iterations: it,
+                residual,
+                tol: cfg.tol,
+                reason: format!("no convergence in max_iterations = {}", cfg.max_iterations),
+            });
+        }
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Err(SimError::Cancelled);
+        }
+        it += 1;
+        let mut kind = HessianKind::Exact;
+        let mut shift = mu;
+        let llt = loop {
+            m.hessian(k, &s, kind, &cache.pattern, &mut cache.vals);
+            if shift > 0.0 {
+                for (i, &slot) in cache.diag.iter().enumerate() {
+                    cache.vals[slot] += shift * mass[i];
+                }
+            }
+            if let Some(f) = cache.factor() {
+                break f;
+            }
+            if kind == HessianKind::Exact {
+                kind = HessianKind::Projected;
+                projected += 1;
+            } else {
+                // Projected and still singular (a flat, unloaded region at
+                // μ = 0): regularise more.
+                shift = (shift * 10.0).max(cfg.mu_singular);
+                if shift > 1e12 {
+                    return Err(SimError::Factorization(format!(
+                        "the Hessian stays singular with μ = {shift:e}"
+                    )));
+                }
+            }
+        };
+        for (di, gi) in d.iter_mut().zip(&g) {
+            *di = -gi;
+        }
+        llt.solve_in_place(ColMut::from_slice_mut(&mut d));
+        let slope: f64 = g.iter().zip(&d).map(|(a, b)| a * b).sum();
+        if !slope.is_finite() {
+            return Err(SimError::NotConverged {
+                solver: SolverKind::Newton,
+                iterations: it,
+                residual,
+                tol: cfg.tol,
+                reason: "the Newton step is not finite".into(),
+            });
+        }
+        let cap = m
+            .max_step()
+            .map_or(1.0, |ms| (ms / m.step_size(&d)).min(1.0));
+        let mut alpha = cap;
+        let accepted = loop {
+            let trial = m.step(&s, &d, alpha);
+            let et = m.energy(k, &trial);
+            let armijo = et <= e + cfg.armijo_c * alpha * slope;
+            let roundoff = alpha == cap && (et - e).abs() <= cfg.roundoff_guard * e.abs();
+            if et.is_finite() && (armijo || roundoff) {
+                break Some(trial);
+            }
+            alpha *= 0.5;
+            if alpha < 1e-10 * cap {
+                break None;
+            }
+        };
+        let Some(s_new) = accepted else {
+            // No decrease along this step: a contact switched on or off
+            // inside it (the energy is only C¹ there). Retry from the same
+            // state with a stronger μM, i.e. a shorter pseudo-time step.
+            mu = (mu * 100.0).max(cfg.mu_singular);
+            if mu > 1e12 {
+                return Err(SimError::NotConverged {
+                    solver: SolverKind::Newton,
+                    iterations: it,
+                    residual,
+                    tol: cfg.tol,
+                    reason: "the line search found no decrease".into(),
+                });
+            }
+            history.push(residual);
+            continue;
+        };
+        if alpha == cap {
+            mu *= 0.1;
+            if mu < 1e-8 {
+                mu = 0.0;
+            }
+        } else {
+            mu *= 10.0;
+        }
+        s = s_new;
+        e = m.gradient(k, &s, &mut g);
+        residual = scaled_residual(&g, &scale);
+        history.push(residual);
+    }
+    Ok(Solution {
+        state: s,
+        iterations: it,
+        history,
+        residual,
+        residual_abs: inf_norm(&g),
+        energy: e,
+        projected,
+        solver: SolverKind::Newton,
+    })
+}
+
+/// The flat start for a cloth alone; with a body, the cloth's own
+/// equilibrium with the body set level on it: the body then only has to
+/// settle, instead of falling through a sheet that is still sagging.
+fn warm_start(
+    ws: &mut Workspace,
+    m: &Model,
+    k: &[f64],
+    cfg: &NewtonConfig,
+    cancel: Option<&AtomicBool>,
+) -> Result<State, SimError> {
+    if m.body.is_none() {
+        return Ok(m.initial_state());
+    }
+    let mut cloth = m.clone();
+    cloth.body = None;
+    let ws_cloth = ws.cloth.get_or_insert_with(Box::default);
+    let sol = solve(ws_cloth, &cloth, k, cfg, None, cancel)?;
+    Ok(m.place_body(sol.state.x))
+}
+
+/// Solve H λ = rhs with the exact Hessian at `s` (the adjoint system).
+/// Errors if H is not positive definite there (not a stable equilibrium).
+pub fn solve_exact_hessian(
+    ws: &mut Workspace,
+    m: &Model,
+    k: &[f64],
+    s: &State,
+    rhs: &mut [f64],
+) -> Result<(), SimError> {
+    let cache = ws.prepare(m)?;
+    m.hessian(k, s, HessianKind::Exact, &cache.pattern, &mut cache.vals);
+    let llt = cache.factor().ok_or_else(|| {
+        SimError::Factorization(
+            "the exact Hessian at the equilibrium is not positive definite (unstable state)".into(),
+        )
+    })?;
+    llt.solve_in_place(ColMut::from_slice_mut(rhs));
+    Ok(())
+}

@@ -1,0 +1,134 @@
+//! `anistitch simulate …`: result.json and the rendered PNG from the real
+//! binary, uniform and embroidered cloth, and bad input (exit 2).
+
+use crate::support::*;
+
+fn read_json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).expect("result.json")).expect("valid JSON")
+}
+
+#[test]
+fn simulate_table_writes_result_and_render() {
+    let dir = scratch();
+    let out = cli_ok(
+        dir.path(),
+        &[
+            "simulate",
+            "--scenario",
+            "table",
+            "--out",
+            "r.json",
+            "--render",
+            "r.png",
+        ],
+    );
+    assert!(out.contains("tilt"), "{out}");
+    let j = read_json(&dir.path().join("r.json"));
+    let body = &j["body"];
+    let tilt = body["tilt_deg"].as_f64().unwrap();
+    assert!(tilt >= 3.0, "{tilt}");
+    assert_eq!(body["corner_heights"].as_array().unwrap().len(), 4);
+    assert_eq!(j["positions"].as_array().unwrap().len(), 900);
+    for key in ["residual", "iterations", "energy", "solve_time_s"] {
+        assert!(j[key].is_number(), "{key} missing: {j}");
+    }
+    assert!(j["residual"].as_f64().unwrap() <= 1e-9);
+    assert_eq!(j["spring_stiffness"]["count"], 4 * 900 - 6 * 30 + 2);
+    let img = image::open(dir.path().join("r.png")).expect("a PNG");
+    assert!(img.width() >= 400);
+}
+
+#[test]
+fn simulate_cube_with_maps_and_thesis_model() {
+    let dir = scratch();
+    cli_ok(
+        dir.path(),
+        &[
+            "maps", "example", "gradient", "--size", "32", "--out", "d.png",
+        ],
+    );
+    cli_ok(
+        dir.path(),
+        &[
+            "maps",
+            "example",
+            "horizontal",
+            "--size",
+            "32",
+            "--out",
+            "n.png",
+        ],
+    );
+    cli_ok(
+        dir.path(),
+        &[
+            "simulate",
+            "--scenario",
+            "cube",
+            "--density",
+            "d.png",
+            "--direction",
+            "n.png",
+            "--stiffness",
+            "thesis",
+            "--lattice",
+            "20",
+            "--omega",
+            "0.3",
+            "--out",
+            "c.json",
+        ],
+    );
+    let j = read_json(&dir.path().join("c.json"));
+    assert_eq!(j["lattice"], 20);
+    assert_eq!(j["stiffness_model"], "thesis");
+    let (kmin, kmax) = (
+        j["spring_stiffness"]["min"].as_f64().unwrap(),
+        j["spring_stiffness"]["max"].as_f64().unwrap(),
+    );
+    assert!(kmax > kmin, "maps must vary the stiffness");
+    assert!(j["body"]["tilt_deg"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn simulate_bad_input_exits_2() {
+    let dir = scratch();
+    cli_ok(
+        dir.path(),
+        &[
+            "maps", "example", "gradient", "--size", "16", "--out", "d.png",
+        ],
+    );
+    cli_ok(
+        dir.path(),
+        &[
+            "maps",
+            "example",
+            "horizontal",
+            "--size",
+            "16",
+            "--out",
+            "n.png",
+        ],
+    );
+    let base = ["simulate", "--scenario", "table", "--out", "x.json"];
+    let with = |extra: &[&'static str]| {
+        let mut v: Vec<&str> = base.to_vec();
+        v.extend_from_slice(extra);
+        v
+    };
+    cli_err(dir.path(), &with(&["--lattice", "0"]), "--lattice");
+    cli_err(dir.path(), &with(&["--lattice", "10000"]), "--lattice");
+    cli_err(dir.path(), &with(&["--k-base", "NaN"]), "--k-base");
+    cli_err(dir.path(), &with(&["--k-base=-5"]), "--k-base");
+    cli_err(dir.path(), &with(&["--omega", "2"]), "--omega");
+    // Maps of the wrong kind.
+    cli_err(dir.path(), &with(&["--direction", "d.png"]), "--direction");
+    cli_err(dir.path(), &with(&["--density", "n.png"]), "--density");
+    cli_err(
+        dir.path(),
+        &with(&["--density", "missing.png"]),
+        "--density",
+    );
+    assert!(!dir.path().join("x.json").exists());
+}
