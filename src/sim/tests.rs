@@ -400,7 +400,7 @@ fn last_newton_iterations_converge_quadratically() {
 #[test]
 fn newton_agrees_with_time_stepping_on_the_table() {
     let mut input = SimInput::new(Scenario::table());
-    input.cloth.lattice = 10;
+    input.cloth.lattice = 16;
     let newton = simulate(&input).unwrap();
     input.solver.kind = SolverKind::Stepping;
     input.solver.stepping.tol = 1e-6;
