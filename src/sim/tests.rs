@@ -404,6 +404,9 @@ fn newton_agrees_with_time_stepping_on_the_table() {
     let newton = simulate(&input).unwrap();
     input.solver.kind = SolverKind::Stepping;
     input.solver.stepping.tol = 1e-6;
+    // Heavier damping than the thesis-like default (2 s⁻¹) reaches rest in
+    // fewer steps; the rest state does not depend on it.
+    input.solver.stepping.damping = 10.0;
     let stepping = simulate(&input).unwrap();
     assert_eq!(stepping.solver, SolverKind::Stepping);
     assert!(stepping.iterations > 1000);
