@@ -1,14 +1,191 @@
 //! The job kinds this build can run: adapters from the library's long
-//! computations (inverse design, calibration, planning) to [`JobRunner`].
+//! computations to [`JobRunner`]. Each validates a request completely
+//! before it is enqueued, then runs the library function with the job's
+//! cancel flag (and progress/checkpoints where the function has them), and
+//! turns its outputs into artefacts.
 //!
-//! Each adapter validates a request completely, runs the library function
-//! with the job's progress callback, cancel flag and checkpoints, and turns
-//! its outputs into artefacts. Not here: the computations themselves.
+//! Available: `plan` (a stitch plan above the synchronous limits, with
+//! plan.json, stitches.dst, preview.png and reversed-map.png). Not here:
+//! the computations themselves; `optimize` and `calibrate` join when the
+//! library functions they wrap expose a job-friendly entry point.
 
-use super::runner::JobRunner;
+use super::model::{JobError, JobKind, Progress};
+use super::runner::{Artefact, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
+use crate::export::{ExportConfig, Format, export};
+use crate::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize, examples};
+use crate::pipeline::{PlanError, PlanParams, plan};
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
+use std::time::Instant;
 
 /// Every kind available in this build, for the service.
 pub fn available() -> Vec<Arc<dyn JobRunner>> {
-    Vec::new()
+    vec![Arc::new(PlanJob)]
+}
+
+/// Largest side of a rendered example map.
+const MAX_EXAMPLE_PX: u32 = 2048;
+
+/// The body of a `plan` job (besides `kind`): the planner's parameters,
+/// and the maps as uploaded parts (`density`, `direction`) or example names.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanRequest {
+    #[serde(default)]
+    params: PlanParams,
+    /// Example density map when no `density` part is uploaded.
+    #[serde(default)]
+    density_example: Option<String>,
+    /// Example direction map when no `direction` part is uploaded.
+    #[serde(default)]
+    direction_example: Option<String>,
+    /// Side of rendered example maps, px.
+    #[serde(default = "default_example_size")]
+    example_size: u32,
+    /// Fabric the maps cover.
+    #[serde(default)]
+    fabric_mm: FabricSize,
+}
+
+fn default_example_size() -> u32 {
+    256
+}
+
+/// `plan`: a stitch plan of uploaded (or example) maps.
+pub struct PlanJob;
+
+impl PlanJob {
+    fn maps(
+        input: &JobInput,
+        fabric: FabricSize,
+    ) -> Result<(DensityMap, Option<DirectionMap>), JobError> {
+        let limits = DecodeLimits::default();
+        let density = input
+            .files
+            .get("density")
+            .ok_or_else(|| JobError::invalid("density", "a density map is required"))?;
+        let density = DensityMap::from_png(density, fabric, &limits)
+            .map_err(|e| JobError::invalid("density", e))?;
+        let direction = match input.files.get("direction") {
+            Some(b) => Some(
+                DirectionMap::from_png(b, fabric, &limits)
+                    .map_err(|e| JobError::invalid("direction", e))?,
+            ),
+            None => None,
+        };
+        Ok((density, direction))
+    }
+}
+
+impl JobRunner for PlanJob {
+    fn kind(&self) -> JobKind {
+        JobKind::Plan
+    }
+
+    fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
+        let req: PlanRequest = serde_json::from_value(input.params)
+            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        if req.example_size == 0 || req.example_size > MAX_EXAMPLE_PX {
+            return Err(JobError::invalid(
+                "example_size",
+                format!("{} is outside 1..={MAX_EXAMPLE_PX}", req.example_size),
+            ));
+        }
+        let mut files = input.files;
+        for (field, part, name) in [
+            ("density_example", "density", &req.density_example),
+            ("direction_example", "direction", &req.direction_example),
+        ] {
+            if let Some(name) = name {
+                if files.contains_key(part) {
+                    return Err(JobError::invalid(
+                        field,
+                        format!("give either the `{part}` part or {field}, not both"),
+                    ));
+                }
+                let png = examples::png(name, req.example_size)
+                    .map_err(|e| JobError::invalid(field, e))?;
+                files.insert(part.to_string(), png);
+            }
+        }
+        let input = JobInput {
+            params: serde_json::json!({"params": req.params, "fabric_mm": req.fabric_mm}),
+            files,
+        };
+        let (density, _) = Self::maps(&input, req.fabric_mm)?;
+        let mut params = req.params.clone();
+        params.fabric_mm = density.fabric();
+        params.validate().map_err(|e| match e {
+            PlanError::Invalid { field, message } => JobError::invalid(field, message),
+            other => JobError::invalid("params", other),
+        })?;
+        Ok(input)
+    }
+
+    fn planned_generations(&self, _input: &JobInput) -> u64 {
+        1
+    }
+
+    fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
+        let t0 = Instant::now();
+        let params: PlanParams = serde_json::from_value(input.params["params"].clone())
+            .map_err(|e| RunFailure::Failed(format!("stored params: {e}")))?;
+        let fabric: FabricSize = serde_json::from_value(input.params["fabric_mm"].clone())
+            .map_err(|e| RunFailure::Failed(format!("stored fabric: {e}")))?;
+        let (density, direction) =
+            Self::maps(input, fabric).map_err(|e| RunFailure::Failed(e.to_string()))?;
+        (ctx.progress)(Progress::new(0, 1, 0, None, None, 0));
+        let doc = match plan(&density, direction.as_ref(), &params, ctx.cancel) {
+            Ok(doc) => doc,
+            Err(PlanError::Cancelled) => return Err(RunFailure::Stopped),
+            Err(e) => return Err(RunFailure::Failed(e.to_string())),
+        };
+        let mut artefacts = vec![
+            Artefact {
+                name: "plan.json".into(),
+                content_type: "application/json".into(),
+                bytes: doc.to_json(),
+            },
+            Artefact {
+                name: "preview.png".into(),
+                content_type: "image/png".into(),
+                bytes: doc.preview_png(1024),
+            },
+        ];
+        if let Some(dir) = &direction {
+            artefacts.push(Artefact {
+                name: "reversed-map.png".into(),
+                content_type: "image/png".into(),
+                bytes: doc.reversed_map_png(dir),
+            });
+        }
+        let export_cfg = ExportConfig {
+            limits: params.limits,
+            ..ExportConfig::default()
+        };
+        let dst = match export(&doc.needle_events, Format::Dst, &export_cfg) {
+            Ok(e) => {
+                artefacts.push(Artefact {
+                    name: "stitches.dst".into(),
+                    content_type: "application/octet-stream".into(),
+                    bytes: e.bytes,
+                });
+                serde_json::Value::Null
+            }
+            // The plan stands; the machine file is refused with the reason.
+            Err(e) => serde_json::Value::String(e.to_string()),
+        };
+        (ctx.progress)(Progress::new(
+            1,
+            1,
+            0,
+            None,
+            None,
+            t0.elapsed().as_millis() as u64,
+        ));
+        Ok(RunOutput {
+            result: serde_json::json!({"stats": doc.stats, "dst_refused": dst}),
+            artefacts,
+        })
+    }
 }

@@ -16,5 +16,6 @@ mod export_oracle;
 mod export_props;
 mod jobs_api;
 mod jobs_core;
+mod jobs_crash;
 mod jobs_support;
 mod support;
