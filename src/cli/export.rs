@@ -145,7 +145,13 @@ struct PlanFile {
 #[derive(Deserialize)]
 #[serde(untagged)]
 enum FabricMm {
-    Object { width: f64, height: f64 },
+    // plan.json writes `{width_mm, height_mm}` (FabricSize).
+    Object {
+        #[serde(alias = "width_mm")]
+        width: f64,
+        #[serde(alias = "height_mm")]
+        height: f64,
+    },
     Pair([f64; 2]),
 }
 
