@@ -440,6 +440,119 @@ fn document(
     }
 }
 
+/// The calibration table: SCR against ω (and α, β) on the standard map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationTable {
+    pub version: u32,
+    /// The standard map: flat density 0.5, horizontal direction, 100 × 100 mm.
+    pub map: String,
+    pub points: usize,
+    pub sampling: SamplingMethod,
+    pub planner: Planner,
+    pub seed: u64,
+    pub rows: Vec<planning::calibration::CalibrationRow>,
+}
+
+/// What [`calibrate`] measures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrationConfig {
+    pub points: usize,
+    pub sampling: SamplingMethod,
+    pub planner: Planner,
+    pub seed: u64,
+    pub alpha_beta: Vec<(f64, f64)>,
+    pub omegas: Vec<f64>,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        CalibrationConfig {
+            points: 3000,
+            sampling: SamplingMethod::Cvt,
+            planner: Planner::Tree,
+            seed: 1,
+            alpha_beta: vec![
+                (planning::cost::DEFAULT_ALPHA, planning::cost::DEFAULT_BETA),
+                (std::f64::consts::E, 0.8f64.exp()),
+                (std::f64::consts::E, 1.5f64.exp()),
+            ],
+            omegas: (0..=10).map(|k| k as f64 / 10.0).collect(),
+        }
+    }
+}
+
+impl CalibrationTable {
+    /// ω for a target SCR at (α, β) by interpolation on the table's
+    /// monotone part (None when out of range or (α, β) not in the table).
+    pub fn omega_for(&self, alpha: f64, beta: f64, target_scr: f64) -> Option<f64> {
+        let rows: Vec<_> = self
+            .rows
+            .iter()
+            .filter(|r| r.alpha == alpha && r.beta == beta)
+            .copied()
+            .collect();
+        planning::calibration::omega_for_scr(&rows, target_scr)
+    }
+}
+
+/// Measure the calibration table on the standard map (flat density 0.5,
+/// horizontal direction, 100 × 100 mm).
+pub fn calibrate(
+    cfg: &CalibrationConfig,
+    cancel: &AtomicBool,
+) -> Result<CalibrationTable, PlanError> {
+    let fabric = FabricSize::default();
+    for &(a, b) in &cfg.alpha_beta {
+        PlanParams {
+            alpha: a,
+            beta: b,
+            ..Default::default()
+        }
+        .validate()?;
+    }
+    if let Some(&w) = cfg
+        .omegas
+        .iter()
+        .find(|w| !(w.is_finite() && (0.0..=1.0).contains(*w)))
+    {
+        return Err(PlanError::Invalid {
+            field: "omega",
+            message: format!("{w} is outside [0, 1]"),
+        });
+    }
+    let density =
+        DensityMap::uniform(0.5, fabric).map_err(|e| PlanError::Sampling(e.to_string()))?;
+    let direction = DirectionMap::uniform(Some([1.0, 0.0]), fabric)
+        .map_err(|e| PlanError::Sampling(e.to_string()))?;
+    let params = PlanParams {
+        points: cfg.points,
+        sampling: cfg.sampling,
+        planner: cfg.planner,
+        seed: cfg.seed,
+        ..Default::default()
+    };
+    params.validate()?;
+    let points = sample_points(&density, &params, cancel)?;
+    let rows = planning::calibration::scr_rows(
+        &points,
+        &fabric,
+        &direction,
+        &params.planning_config(0.0),
+        &cfg.alpha_beta,
+        &cfg.omegas,
+        cancel,
+    )?;
+    Ok(CalibrationTable {
+        version: 1,
+        map: "flat density 0.5, horizontal direction, 100x100 mm".to_string(),
+        points: points.len(),
+        sampling: cfg.sampling,
+        planner: cfg.planner,
+        seed: cfg.seed,
+        rows,
+    })
+}
+
 /// Points from the density map by `sampling::sample` (the sampler's
 /// defaults apart from method, count and seed).
 fn sample_points(

@@ -9,6 +9,7 @@
 // that land with their stages.
 #![allow(dead_code)]
 
+mod calibrate;
 mod export;
 mod inspect;
 mod jobs;
@@ -53,6 +54,8 @@ enum Command {
     Jobs(jobs::JobsCommand),
     /// Static equilibrium of the cloth under a table or cube (result.json, PNG).
     Simulate(simulate::SimulateArgs),
+    /// Measure SCR against ω (and α, β) on the standard map; store the table.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -84,6 +87,7 @@ pub fn run() -> ExitCode {
         Command::Plan(args) => plan::run(*args),
         Command::Jobs(cmd) => jobs::run(cmd),
         Command::Simulate(args) => simulate::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -39,11 +39,11 @@ impl std::str::FromStr for CostKind {
     }
 }
 
-/// Default α: ln α = 1 per mm.
-pub const DEFAULT_ALPHA: f64 = std::f64::consts::E;
-/// Default β: ln β = 0.8 per mm (aligned stitches are 5× cheaper per mm
-/// than perpendicular ones at ω = 0).
-pub const DEFAULT_BETA: f64 = 2.225_540_928_492_468; // e^0.8
+/// Default α (ln α ≈ 0.69 per mm) and β (ln β ≈ 0.41 per mm): at ω = 0 an
+/// aligned stitch costs like one 2.4× shorter perpendicular one, and the
+/// SCR rises smoothly with ω (see `anistitch calibrate`, BENCHMARKS.md).
+pub const DEFAULT_ALPHA: f64 = 2.0;
+pub const DEFAULT_BETA: f64 = 1.5;
 
 /// Isotropic cost (eq. 3.5) of the stitch v→w after the stitch u→v
 /// (`None` when v→w is the first stitch: no turn term).

@@ -13,6 +13,7 @@
 //! (`pipeline`), machine files (`export`).
 
 pub mod boundary;
+pub mod calibration;
 pub mod cost;
 pub mod graph;
 pub mod spatial;

@@ -174,10 +174,16 @@ impl Emitter {
         let from = self.cur;
         for k in 1..=parts {
             let t = k as f64 / parts as f64;
-            let p = [
-                from[0] + t * (q[0] - from[0]),
-                from[1] + t * (q[1] - from[1]),
-            ];
+            // The last piece lands exactly on the point (from + (q − from)
+            // need not round to q).
+            let p = if k == parts {
+                q
+            } else {
+                [
+                    from[0] + t * (q[0] - from[0]),
+                    from[1] + t * (q[1] - from[1]),
+                ]
+            };
             // A skipped penetration leaves the needle where it was; the
             // next piece then spans both, so re-split if needed.
             if dist(self.cur, p) > self.lim.max_stitch_mm {
@@ -207,10 +213,16 @@ impl Emitter {
         let from = self.cur;
         for k in 1..=parts {
             let t = k as f64 / parts as f64;
-            let p = [
-                from[0] + t * (q[0] - from[0]),
-                from[1] + t * (q[1] - from[1]),
-            ];
+            // The last piece lands exactly on the point (from + (q − from)
+            // need not round to q).
+            let p = if k == parts {
+                q
+            } else {
+                [
+                    from[0] + t * (q[0] - from[0]),
+                    from[1] + t * (q[1] - from[1]),
+                ]
+            };
             self.events.push(NeedleEvent {
                 kind: if k == 1 {
                     NeedleKind::Trim

@@ -196,3 +196,320 @@ fn bad_input_names_the_argument() {
         "missing --planner is a usage error"
     );
 }
+
+// ---- Thesis behaviours (item 11), through the library façade. ----
+
+use anistitch::maps::examples;
+use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
+use anistitch::needle::NeedleKind;
+use anistitch::pipeline::{self, PlanDocument, PlanParams, Planner};
+use std::sync::atomic::AtomicBool;
+
+fn example_maps(density: &str, direction: &str) -> (DensityMap, DirectionMap) {
+    let fab = FabricSize::default();
+    let lim = DecodeLimits::default();
+    (
+        DensityMap::from_png(&examples::png(density, 100).unwrap(), fab, &lim).unwrap(),
+        DirectionMap::from_png(&examples::png(direction, 100).unwrap(), fab, &lim).unwrap(),
+    )
+}
+
+fn params(planner: Planner, omega: f64) -> PlanParams {
+    PlanParams {
+        points: 3000,
+        planner,
+        omega: Some(omega),
+        seed: 1,
+        ..Default::default()
+    }
+}
+
+fn scr(doc: &PlanDocument) -> f64 {
+    // Recomputed here from the geometry: unaligned / aligned with the
+    // 45° rule against the horizontal axis (independent of stats).
+    let (mut al, mut un) = (0usize, 0usize);
+    for s in &doc.stitches {
+        let (a, b) = (doc.points[s[0]], doc.points[s[1]]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        if dx.abs() >= dy.abs() {
+            al += 1;
+        } else {
+            un += 1;
+        }
+    }
+    un as f64 / al as f64
+}
+
+#[test]
+fn thesis_flat_horizontal_scr_follows_omega() {
+    let (d, n) = example_maps("flat", "horizontal");
+    let cancel = AtomicBool::new(false);
+    let tree0 = pipeline::plan(&d, Some(&n), &params(Planner::Tree, 0.0), &cancel).unwrap();
+    let s0 = scr(&tree0);
+    // The PNG axis is (255, 128) → 0.2° off x: a stitch or two may differ.
+    assert!((s0 - tree0.stats.scr.unwrap()).abs() < 0.01);
+    assert!(s0 <= 0.1, "tree at ω = 0: SCR {s0}");
+    // The TSP planner on the same points is worse at following n.
+    let tsp0 = pipeline::plan_points(
+        tree0.points.clone(),
+        Some(&n),
+        &params(Planner::Tsp, 0.0),
+        &cancel,
+    )
+    .unwrap();
+    assert!(scr(&tsp0) > s0, "tsp {} vs tree {s0}", scr(&tsp0));
+    let mut last = s0;
+    for w in [0.5, 1.0] {
+        let doc = pipeline::plan_points(
+            tree0.points.clone(),
+            Some(&n),
+            &params(Planner::Tree, w),
+            &cancel,
+        )
+        .unwrap();
+        let s = scr(&doc);
+        assert!(s > last, "SCR must rise with ω: {last} then {s} at ω = {w}");
+        last = s;
+    }
+    assert!((0.7..=1.3).contains(&last), "ω = 1 has no bias: SCR {last}");
+}
+
+#[test]
+fn thesis_concentric_on_circles_density_stays_aligned() {
+    let (d, n) = example_maps("circles", "concentric");
+    let doc = pipeline::plan(
+        &d,
+        Some(&n),
+        &params(Planner::Tree, 0.0),
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    let s = doc.stats.scr.unwrap();
+    assert!(s <= 0.2, "SCR {s}");
+}
+
+/// Proper crossing by plain f64 cross products (an independent check; the
+/// planner uses exact predicates and also refuses touching).
+fn crosses(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let o = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+        (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    };
+    o(a, b, c) * o(a, b, d) < 0.0 && o(c, d, a) * o(c, d, b) < 0.0
+}
+
+fn check_limits(doc: &PlanDocument) {
+    let lim = doc.params.limits;
+    let ev = &doc.needle_events;
+    assert_eq!(ev[0].kind, NeedleKind::Jump);
+    for w in ev.windows(2) {
+        let d = ((w[1].x - w[0].x).powi(2) + (w[1].y - w[0].y).powi(2)).sqrt();
+        assert!(d <= lim.max_stitch_mm + 1e-9, "move of {d} mm: {:?}", w[1]);
+        if w[1].kind == NeedleKind::Stitch {
+            assert!(
+                d >= lim.min_stitch_mm - 1e-9,
+                "stitch of {d} mm: {:?}",
+                w[1]
+            );
+        }
+    }
+    // Penetrations within the hole radius of any penetration.
+    let pens: Vec<[f64; 2]> = ev
+        .iter()
+        .filter(|e| e.kind == NeedleKind::Stitch)
+        .map(|e| [e.x, e.y])
+        .collect();
+    let r2 = lim.hole_radius_mm.powi(2);
+    let mut sorted = pens.clone();
+    sorted.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    for (i, p) in sorted.iter().enumerate() {
+        let mut n = 0;
+        for q in sorted[i..]
+            .iter()
+            .take_while(|q| q[0] - p[0] <= lim.hole_radius_mm)
+        {
+            n += ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) <= r2) as u32;
+        }
+        for q in sorted[..i]
+            .iter()
+            .rev()
+            .take_while(|q| p[0] - q[0] <= lim.hole_radius_mm)
+        {
+            n += ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) <= r2) as u32;
+        }
+        assert!(n <= lim.max_penetrations, "{n} penetrations near {p:?}");
+    }
+}
+
+fn check_spans(doc: &PlanDocument) {
+    // Every point is an endpoint of a stitch or jump, and (tree) the edges
+    // form one spanning tree.
+    let n = doc.points.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    let mut joined = 0;
+    for e in doc.stitches.iter().chain(&doc.jumps) {
+        let (a, b) = (find(&mut parent, e[0]), find(&mut parent, e[1]));
+        assert_ne!(a, b, "cycle through {e:?}");
+        parent[a] = b;
+        joined += 1;
+    }
+    assert_eq!(joined, n - 1, "a spanning tree has N − 1 edges");
+}
+
+#[test]
+fn thesis_boundaries_around_circles_are_never_crossed() {
+    for planner in [Planner::Tree, Planner::Tsp] {
+        let (d, n) = example_maps("circles", "circles-tangent");
+        let fab = FabricSize::default();
+        let p = PlanParams {
+            boundaries: examples::circle_boundaries(fab, 48, 1.0),
+            ..params(planner, 0.0)
+        };
+        let doc = pipeline::plan(&d, Some(&n), &p, &AtomicBool::new(false)).unwrap();
+        for s in &doc.stitches {
+            let (a, b) = (doc.points[s[0]], doc.points[s[1]]);
+            for line in &doc.boundaries {
+                for seg in line.windows(2) {
+                    assert!(!crosses(a, b, seg[0], seg[1]), "{planner:?}: {a:?}-{b:?}");
+                }
+            }
+        }
+        // Sewn needle moves never cross either: only trims/jumps may.
+        let ev = &doc.needle_events;
+        for w in ev.windows(2) {
+            if w[1].kind != NeedleKind::Stitch {
+                continue;
+            }
+            let (a, b) = ([w[0].x, w[0].y], [w[1].x, w[1].y]);
+            for line in &doc.boundaries {
+                for seg in line.windows(2) {
+                    assert!(
+                        !crosses(a, b, seg[0], seg[1]),
+                        "{planner:?} needle {a:?}-{b:?}"
+                    );
+                }
+            }
+        }
+        // Five closed discs + the outside: at least five trimmed joins.
+        assert!(
+            doc.stats.needle.trims >= 5,
+            "{planner:?}: {} trims",
+            doc.stats.needle.trims
+        );
+        check_limits(&doc);
+        match planner {
+            Planner::Tree => check_spans(&doc),
+            Planner::Tsp => {
+                let mut o = doc.order.clone().unwrap();
+                o.sort();
+                assert_eq!(o, (0..doc.points.len()).collect::<Vec<_>>());
+            }
+        }
+    }
+}
+
+#[test]
+fn target_scr_lands_within_005_on_a_flat_map() {
+    let (d, n) = example_maps("flat", "horizontal");
+    for target in [0.3, 0.6] {
+        let p = PlanParams {
+            omega: None,
+            target_scr: Some(target),
+            ..params(Planner::Tree, 0.0)
+        };
+        let doc = pipeline::plan(&d, Some(&n), &p, &AtomicBool::new(false)).unwrap();
+        let s = scr(&doc);
+        assert!((s - target).abs() <= 0.05, "target {target}: SCR {s}");
+        assert!(doc.stats.omega.is_some());
+    }
+}
+
+mod props {
+    use anistitch::maps::{DirectionMap, FabricSize};
+    use anistitch::needle::MachineLimits;
+    use anistitch::planning::{self, EdgeKind, OmegaSource, Planner, PlanningConfig};
+    use proptest::prelude::*;
+    use std::collections::HashMap;
+    use std::sync::atomic::AtomicBool;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        #[test]
+        fn tree_spans_acyclic_and_walk_sews_every_edge_twice(
+            pts in proptest::collection::vec((0.5f64..49.5, 0.5f64..29.5), 2..150),
+            omega in 0.0f64..=1.0,
+            radius in 0.5f64..8.0,
+            seed in 0u64..1000,
+        ) {
+            // Coincident points are one hole (a 0 mm stitch is not sewn):
+            // keep distinct ones so every planned edge is a real move.
+            let mut points: Vec<[f64; 2]> = Vec::new();
+            for &(x, y) in &pts {
+                if !points.iter().any(|p| p[0] == x && p[1] == y) {
+                    points.push([x, y]);
+                }
+            }
+            prop_assume!(points.len() >= 2);
+            let fab = FabricSize::new(50.0, 30.0).unwrap();
+            let dir = DirectionMap::uniform(Some([0.6, 0.8]), fab).unwrap();
+            // No shortening or hole cap, so every planned edge is sewn.
+            let limits = MachineLimits { min_stitch_mm: 0.0, max_penetrations: 1000, ..Default::default() };
+            let cfg = PlanningConfig {
+                planner: Planner::Tree,
+                omega: OmegaSource::Global(omega),
+                radius_mm: radius,
+                limits,
+                seed,
+                ..Default::default()
+            };
+            let plan = planning::plan_stitches(&points, &fab, Some(&dir), &cfg, &AtomicBool::new(false)).unwrap();
+            let n = points.len();
+            prop_assert_eq!(plan.edges.len(), n - 1);
+            let mut uf: Vec<usize> = (0..n).collect();
+            fn find(p: &mut [usize], mut x: usize) -> usize {
+                while p[x] != x { p[x] = p[p[x]]; x = p[x]; }
+                x
+            }
+            for e in &plan.edges {
+                let (a, b) = (find(&mut uf, e.from), find(&mut uf, e.to));
+                prop_assert_ne!(a, b);
+                uf[a] = b;
+            }
+            // Walk: consecutive needle positions at planned points, each
+            // tree edge traversed exactly twice (once per direction).
+            let idx: HashMap<(u64, u64), usize> = points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| ((p[0].to_bits(), p[1].to_bits()), i))
+                .collect();
+            let mut seq: Vec<usize> = Vec::new();
+            for ev in &plan.needle_events {
+                // Lock stitches and jump waypoints lie between points.
+                if let Some(&i) = idx.get(&(ev.x.to_bits(), ev.y.to_bits()))
+                    && seq.last() != Some(&i)
+                {
+                    seq.push(i);
+                }
+            }
+            let mut count: HashMap<(usize, usize), usize> = HashMap::new();
+            for w in seq.windows(2) {
+                *count.entry((w[0], w[1])).or_default() += 1;
+            }
+            for e in &plan.edges {
+                prop_assert_eq!(count.get(&(e.from, e.to)).copied().unwrap_or(0), 1, "{:?} down", e);
+                prop_assert_eq!(count.get(&(e.to, e.from)).copied().unwrap_or(0), 1, "{:?} back", e);
+                if e.kind == EdgeKind::Stitch {
+                    let d = ((points[e.from][0] - points[e.to][0]).powi(2) + (points[e.from][1] - points[e.to][1]).powi(2)).sqrt();
+                    prop_assert!(d <= radius.max(limits.max_stitch_mm) + 1e-9);
+                }
+            }
+            prop_assert_eq!(count.values().sum::<usize>(), 2 * (n - 1));
+        }
+    }
+}
