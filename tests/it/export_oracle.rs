@@ -199,6 +199,24 @@ pub fn from_pyembroidery(v: &Value) -> Vec<(Cmd, i64, i64, usize)> {
         .collect()
 }
 
+/// Our DST reader's needle path in the reference model's terms: machine
+/// units, +y down (as pyembroidery reports), trims after 3 jumps.
+pub fn reader_path(design: &dst::DstDesign) -> Vec<(Cmd, i64, i64)> {
+    design
+        .machine_events(3)
+        .iter()
+        .map(|e| {
+            let c = match e.kind {
+                NeedleKind::Stitch => Cmd::Stitch,
+                NeedleKind::Jump => Cmd::Jump,
+                NeedleKind::Trim => Cmd::Trim,
+                NeedleKind::ColorChange => Cmd::Color,
+            };
+            (c, e.x as i64, -(e.y as i64))
+        })
+        .collect()
+}
+
 /// Compare two paths element by element, positions within ±1 unit.
 pub fn assert_same_path(what: &str, got: &[(Cmd, i64, i64)], want: &[(Cmd, i64, i64)]) {
     let count = |p: &[(Cmd, i64, i64)], c| p.iter().filter(|e| e.0 == c).count();
@@ -337,19 +355,7 @@ fn check_formats(name: &str, events: &[NeedleEvent], cfg: &ExportConfig) {
                 assert_eq!((g.0, g.1, g.2), (kind, x, y), "{what}: record {i}");
             }
             // Our reader's needle path equals the reference model.
-            let mine: Vec<(Cmd, i64, i64)> = ours
-                .machine_events(3)
-                .iter()
-                .map(|e| {
-                    let c = match e.kind {
-                        NeedleKind::Stitch => Cmd::Stitch,
-                        NeedleKind::Jump => Cmd::Jump,
-                        NeedleKind::Trim => Cmd::Trim,
-                        NeedleKind::ColorChange => Cmd::Color,
-                    };
-                    (c, e.x as i64, -(e.y as i64))
-                })
-                .collect();
+            let mine = reader_path(&ours);
             assert_same_path(
                 &format!("{what}, our reader"),
                 &mine,

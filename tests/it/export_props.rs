@@ -2,7 +2,7 @@
 //! round-trip (within the 0.1 mm rounding), and no input makes the reader
 //! panic.
 
-use crate::export_oracle::{Cmd, assert_same_path, expected_raw, normalize};
+use crate::export_oracle::{assert_same_path, expected_raw, normalize, reader_path};
 use anistitch::export::{self, ExportConfig, Format, Placement, dst};
 use anistitch::{NeedleEvent, NeedleKind};
 use proptest::prelude::*;
@@ -57,19 +57,7 @@ proptest! {
         };
         let out = export::export(&events, Format::Dst, &cfg).unwrap();
         let d = dst::read(&out.bytes).unwrap();
-        let got: Vec<(Cmd, i64, i64)> = d
-            .machine_events(3)
-            .iter()
-            .map(|e| {
-                let c = match e.kind {
-                    NeedleKind::Stitch => Cmd::Stitch,
-                    NeedleKind::Jump => Cmd::Jump,
-                    NeedleKind::Trim => Cmd::Trim,
-                    NeedleKind::ColorChange => Cmd::Color,
-                };
-                (c, e.x as i64, -(e.y as i64))
-            })
-            .collect();
+        let got = reader_path(&d);
         let want = normalize(&expected_raw(&out, &events, 121, 3, true), Some(3));
         assert_same_path("round trip", &got, &want);
         // Every stitch lands exactly on its rounded position: no drift.
