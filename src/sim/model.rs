@@ -667,7 +667,18 @@ impl Model {
         let nb = self.body_base();
         let bdofs = [Some(nb), Some(nb + 1), Some(nb + 2)];
         let kappa = self.kappa;
+        // Most candidates are out of reach: test them in plain f64 first and
+        // build the (costly) second-order jets only for active contacts.
         self.for_each_contact(s, |c| match c {
+            Contact::Tip { tri, tip }
+                if tip_phi(
+                    [s.x[tri[0]], s.x[tri[1]], s.x[tri[2]]],
+                    body.world(s.b, body.tips[tip]),
+                    body.tip_radius,
+                )
+                .is_none() => {}
+            Contact::Vertex { p, bx }
+                if box_phi(&body.boxes[bx], body.local(s.b, s.x[p])).is_none() => {}
             Contact::Tip { tri, tip } => {
                 let mut pts = [[Jet::<12>::constant(0.0); 3]; 3];
                 let mut map: DofMap<12> = [None; 12];

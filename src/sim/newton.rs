@@ -19,11 +19,15 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use faer::Side;
-use faer::col::ColMut;
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::mat::MatMut;
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, Par, Side};
 
 use super::model::{HessianKind, Model, Pattern, State};
 use super::{NewtonConfig, SimError, SolverKind};
@@ -43,9 +47,15 @@ pub struct Workspace {
 struct Cached {
     key: PatternKey,
     pattern: Pattern,
-    symbolic: SymbolicLlt<usize>,
+    symbolic: SymbolicCholesky<usize>,
     diag: Vec<usize>,
     vals: Vec<f64>,
+    /// The factor's values, reused between iterations and solves.
+    l_values: Vec<f64>,
+    /// Scratch of the numeric factorisation and of the triangular solves,
+    /// allocated once: with a population evaluated in parallel the solver
+    /// must not allocate per iteration.
+    scratch: MemBuffer,
 }
 
 #[derive(PartialEq)]
@@ -84,16 +94,33 @@ impl Workspace {
                 None,
                 &pattern.row_idx,
             );
-            let symbolic = SymbolicLlt::try_new(sym, Side::Lower)
-                .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
+            // Supernodal always: the lattice's 3 × 3 blocks and the body's
+            // dense rows make supernodes wide enough that dense kernels beat
+            // the simplicial column loop faer's heuristic picks here.
+            let params = CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            };
+            let symbolic =
+                factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params)
+                    .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
             let diag = (0..n).map(|i| pattern.slot(i, i)).collect();
             let vals = vec![0.0; pattern.nnz()];
+            let l_values = vec![0.0; symbolic.len_val()];
+            let req = StackReq::any_of(&[
+                symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+                symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
+            ]);
+            let scratch = MemBuffer::try_new(req)
+                .map_err(|e| SimError::Factorization(format!("scratch allocation: {e:?}")))?;
             self.cache = Some(Cached {
                 key,
                 pattern,
                 symbolic,
                 diag,
                 vals,
+                l_values,
+                scratch,
             });
         }
         Ok(self.cache.as_mut().expect("cache filled above"))
@@ -101,7 +128,9 @@ impl Workspace {
 }
 
 impl Cached {
-    fn factor(&self) -> Option<Llt<usize, f64>> {
+    /// Factor the current values; false when not positive definite.
+    /// Sequential on purpose: populations are parallel one level up.
+    fn factor(&mut self) -> bool {
         let n = self.pattern.n;
         let sym = SymbolicSparseColMatRef::new_checked(
             n,
@@ -111,7 +140,29 @@ impl Cached {
             &self.pattern.row_idx,
         );
         let mat = SparseColMatRef::new(sym, &self.vals);
-        Llt::try_new_with_symbolic(self.symbolic.clone(), mat, Side::Lower).ok()
+        self.symbolic
+            .factorize_numeric_llt::<f64>(
+                &mut self.l_values,
+                mat,
+                Side::Lower,
+                Default::default(),
+                Par::Seq,
+                MemStack::new(&mut self.scratch),
+                Default::default(),
+            )
+            .is_ok()
+    }
+
+    /// Solve with the last successful factorisation, in place.
+    fn solve(&mut self, rhs: &mut [f64]) {
+        let n = rhs.len();
+        let llt = LltRef::<usize, f64>::new(&self.symbolic, &self.l_values);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+            MemStack::new(&mut self.scratch),
+        );
     }
 }
 
@@ -202,15 +253,15 @@ pub fn solve(
         it += 1;
         let mut kind = HessianKind::Exact;
         let mut shift = mu;
-        let llt = loop {
+        loop {
             m.hessian(k, &s, kind, &cache.pattern, &mut cache.vals);
             if shift > 0.0 {
                 for (i, &slot) in cache.diag.iter().enumerate() {
                     cache.vals[slot] += shift * mass[i];
                 }
             }
-            if let Some(f) = cache.factor() {
-                break f;
+            if cache.factor() {
+                break;
             }
             if kind == HessianKind::Exact {
                 kind = HessianKind::Projected;
@@ -225,11 +276,11 @@ pub fn solve(
                     )));
                 }
             }
-        };
+        }
         for (di, gi) in d.iter_mut().zip(&g) {
             *di = -gi;
         }
-        llt.solve_in_place(ColMut::from_slice_mut(&mut d));
+        cache.solve(&mut d);
         let slope: f64 = g.iter().zip(&d).map(|(a, b)| a * b).sum();
         if !slope.is_finite() {
             return Err(SimError::NotConverged {
@@ -330,11 +381,11 @@ pub fn solve_exact_hessian(
 ) -> Result<(), SimError> {
     let cache = ws.prepare(m)?;
     m.hessian(k, s, HessianKind::Exact, &cache.pattern, &mut cache.vals);
-    let llt = cache.factor().ok_or_else(|| {
-        SimError::Factorization(
+    if !cache.factor() {
+        return Err(SimError::Factorization(
             "the exact Hessian at the equilibrium is not positive definite (unstable state)".into(),
-        )
-    })?;
-    llt.solve_in_place(ColMut::from_slice_mut(rhs));
+        ));
+    }
+    cache.solve(rhs);
     Ok(())
 }

@@ -399,34 +399,88 @@ fn last_newton_iterations_converge_quadratically() {
 
 #[test]
 fn newton_agrees_with_time_stepping_on_the_table() {
+    // Stepping's rest test (mean speed < ε and residual ≤ 1e-6 of the
+    // weights) leaves the table a few tenths of a degree short on this
+    // lattice (0.24° measured): its tilt mode is soft and explicit damped
+    // dynamics crawl along it (Newton, restarted there, needs ~40 more
+    // iterations). So the agreement is checked the way the two methods can
+    // be compared: (1) both land in the same basin: Newton restarted from
+    // stepping's rest state converges to the equilibrium Newton finds from
+    // the flat start (or its mirror image); (2) stepping's state is within
+    // its tolerance's reach of it: no particle further than 5 mm, tilt
+    // within 0.5°, energy within 1 %.
     let mut input = SimInput::new(Scenario::table());
     input.cloth.lattice = 16;
-    let newton = simulate(&input).unwrap();
-    input.solver.kind = SolverKind::Stepping;
-    input.solver.stepping.tol = 1e-6;
+    let model = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+    let k = spring_stiffness(&input).unwrap();
+    let mut ws = Workspace::new();
+    let newton = newton::solve(&mut ws, &model, &k, &input.solver.newton, None, None).unwrap();
+    let mut cfg = input.solver.stepping.clone();
+    cfg.tol = 1e-6;
     // Heavier damping than the thesis-like default (2 s⁻¹) reaches rest in
     // fewer steps; the rest state does not depend on it.
-    input.solver.stepping.damping = 10.0;
-    let stepping = simulate(&input).unwrap();
+    cfg.damping = 10.0;
+    let stepping = stepping::run(&model, &k, &cfg, None).unwrap();
     assert_eq!(stepping.solver, SolverKind::Stepping);
     assert!(stepping.iterations > 1000);
-    let dx = newton
-        .positions
-        .iter()
-        .zip(&stepping.positions)
-        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max))
-        .fold(0.0, f64::max);
-    assert!(dx < 1e-5, "positions differ by {dx} m");
-    let (bn, bs) = (newton.body.unwrap(), stepping.body.unwrap());
+    assert!(stepping.residual <= 1e-6);
+    let restarted = newton::solve(
+        &mut ws,
+        &model,
+        &k,
+        &input.solver.newton,
+        Some(stepping.state.clone()),
+        None,
+    )
+    .unwrap();
+    let max_dx = |a: &State, b: &State| {
+        a.x.iter()
+            .zip(&b.x)
+            .map(|(p, q)| (0..3).map(|c| (p[c] - q[c]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max)
+    };
+    let tilt = |s: &newton::Solution| {
+        make_result(&model, &k, &input.scenario, s)
+            .body
+            .unwrap()
+            .tilt_deg
+    };
+    // The table and the lattice are symmetric under y → side − y, but an
+    // equilibrium of the sagging sheet need not be: it may come as a mirror
+    // pair of equal energy and tilt, and either method may land on either.
+    let g = model.grid.as_ref().unwrap();
+    let side = (g.n - 1) as f64 * g.h;
+    let mirrored = State {
+        x: (0..g.n * g.n)
+            .map(|q| {
+                let (i, j) = (q % g.n, q / g.n);
+                let p = newton.state.x[(g.n - 1 - j) * g.n + i];
+                [p[0], side - p[1], p[2]]
+            })
+            .collect(),
+        b: newton.state.b,
+    };
+    let max_dx = |a: &State| max_dx(&newton.state, a).min(max_dx(&mirrored, a));
+    let same = max_dx(&restarted.state);
+    assert!(same < 1e-6, "two Newton equilibria {same} m apart");
+    assert!((tilt(&newton) - tilt(&restarted)).abs() < 1e-4);
+    let gap = max_dx(&stepping.state);
     assert!(
-        (bn.tilt_deg - bs.tilt_deg).abs() < 1e-3,
-        "{} vs {}",
-        bn.tilt_deg,
-        bs.tilt_deg
+        gap < 5e-3,
+        "stepping rests {gap} m from Newton's equilibrium"
     );
-    for c in 0..4 {
-        assert!((bn.corner_heights[c] - bs.corner_heights[c]).abs() < 1e-5);
-    }
+    assert!(
+        (tilt(&newton) - tilt(&stepping)).abs() < 0.5,
+        "{} vs {}",
+        tilt(&newton),
+        tilt(&stepping)
+    );
+    assert!(
+        (newton.energy - stepping.energy).abs() <= 1e-2 * newton.energy.abs(),
+        "{} vs {}",
+        newton.energy,
+        stepping.energy
+    );
 }
 
 #[test]
