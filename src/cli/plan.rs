@@ -6,6 +6,7 @@
 //! naming it (exit status 2).
 
 use super::{CliError, CliResult, read_input, write_output};
+use anistitch::export::{ExportConfig, Format, Placement, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
 use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
 use anistitch::planning::PlanningError;
@@ -84,6 +85,11 @@ pub struct PlanArgs {
     /// Side of the preview in pixels.
     #[arg(long, default_value_t = 1024)]
     preview_px: u32,
+    /// Also write the machine file (DST) of the plan, fabric centred on a
+    /// 100 × 100 mm hoop, refused when it breaks a limit (see `export` for
+    /// other formats, hoops and overrides).
+    #[arg(long)]
+    dst: Option<PathBuf>,
 }
 
 /// Map a pipeline error to the CLI argument it came from.
@@ -249,6 +255,20 @@ pub fn run(a: PlanArgs) -> CliResult {
     }
     if let (Some(p), Some(d)) = (&a.reversed_map, &direction) {
         write_output("--reversed-map", p, &doc.reversed_map_png(d))?;
+    }
+    if let Some(p) = &a.dst {
+        let cfg = ExportConfig {
+            limits: params.limits,
+            placement: Placement::CentreFabric {
+                width_mm: fabric.width_mm,
+                height_mm: fabric.height_mm,
+            },
+            ..ExportConfig::default()
+        };
+        let out = export(&doc.needle_events, Format::Dst, &cfg)
+            .map_err(|e| super::export::export_error(e, "--dst"))?;
+        write_output("--dst", p, &out.bytes)?;
+        super::export::print_report(p, Format::Dst, &out.report);
     }
     let s = &doc.stats;
     println!(

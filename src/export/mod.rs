@@ -288,7 +288,7 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
         }
     }
     let machine = frame::to_machine(events, &frame);
-    let report = safety::report(&machine, &cfg.limits, cfg.trim_jumps);
+    let report = safety::report_design(&machine, Some(events), &cfg.limits, cfg.trim_jumps);
     Ok(Prepared {
         machine,
         frame,

@@ -6,7 +6,7 @@
 //! [`MachineLimits`]; refusing or overriding is `export`'s decision.
 
 use super::frame::{MachineEvent, UNITS_PER_MM, split_count};
-use crate::needle::{MachineLimits, NeedleKind};
+use crate::needle::{MachineLimits, NeedleEvent, NeedleKind};
 use serde::Serialize;
 
 /// Statistics and limit violations of one needle path.
@@ -96,6 +96,23 @@ const DST_MAX: i32 = 121;
 /// The report of machine events (e.g. read from a file): `trim_jumps` is
 /// the jump-run length a machine reads as a trim.
 pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize) -> SafetyReport {
+    report_design(events, None, limits, trim_jumps)
+}
+
+/// [`report`] of a file written from `design` (the same events in library
+/// mm, one per machine event). The stitch-length limits are then checked on
+/// the design's lengths: rounding both ends to the format's 0.1 mm moves a
+/// length by up to 0.1·√2 mm, so a stitch planned at exactly 0.5 mm may be
+/// 0.45 mm in the file, and that is the format's resolution, not a broken
+/// limit. The reported lengths stay the file's.
+pub fn report_design(
+    events: &[MachineEvent],
+    design: Option<&[NeedleEvent]>,
+    limits: &MachineLimits,
+    trim_jumps: usize,
+) -> SafetyReport {
+    let design = design.filter(|d| d.len() == events.len());
+    let mut longest_checked = 0.0f64;
     let mut r = SafetyReport {
         stitches: 0,
         jumps: 0,
@@ -135,13 +152,19 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
             NeedleKind::Stitch => {
                 r.stitches += 1;
                 if prev_kind == Some(NeedleKind::Stitch) {
-                    if len_mm > r.longest_stitch_mm {
-                        r.longest_stitch_mm = len_mm;
-                        longest_index = i;
-                    }
+                    r.longest_stitch_mm = r.longest_stitch_mm.max(len_mm);
                     r.shortest_stitch_mm =
                         Some(r.shortest_stitch_mm.map_or(len_mm, |s: f64| s.min(len_mm)));
-                    if len_mm < limits.min_stitch_mm {
+                    let checked = match design {
+                        Some(d) => (d[i].x - d[i - 1].x).hypot(d[i].y - d[i - 1].y),
+                        None => len_mm,
+                    };
+                    if checked > longest_checked {
+                        longest_checked = checked;
+                        longest_index = i;
+                    }
+                    // 1e-9 mm: a lock stitch built at exactly the minimum.
+                    if checked < limits.min_stitch_mm - 1e-9 {
                         r.short_stitches += 1;
                         first_short.get_or_insert(i);
                     }
@@ -172,10 +195,10 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
         r.bounds_mm = [x0 as f64 / u, y0 as f64 / u, x1 as f64 / u, y1 as f64 / u];
         r.design_size_mm = ((x1 as f64 - x0 as f64) / u, (y1 as f64 - y0 as f64) / u);
     }
-    if r.longest_stitch_mm > limits.max_stitch_mm {
+    if longest_checked > limits.max_stitch_mm + 1e-9 {
         r.violations.push(Violation::StitchTooLong {
             index: longest_index,
-            length_mm: r.longest_stitch_mm,
+            length_mm: longest_checked,
             limit_mm: limits.max_stitch_mm,
         });
     }
@@ -235,16 +258,13 @@ fn close_run(r: &mut SafetyReport, run_records: &mut usize, stitched: bool, trim
 
 /// Most stitch positions within `radius_mm` of one stitch position
 /// (itself included), and that position. Grid hashing with cells of the
-/// radius: each point is compared with the 3 × 3 cells around it.
+/// radius: each point is compared with the 3 × 3 cells around it. Equal
+/// positions are merged first (a hole sewn n times is one entry of weight
+/// n); the entries are sorted by cell, so for each of the three neighbouring
+/// columns the cells (row − 1 ..= row + 1) form one contiguous run whose
+/// bounds only move forward as the sweep advances: linear apart from the
+/// sort, a million stitches in a few milliseconds.
 fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i32, i32)>) {
-    let pts: Vec<(i32, i32)> = events
-        .iter()
-        .filter(|e| e.kind == NeedleKind::Stitch)
-        .map(|e| (e.x, e.y))
-        .collect();
-    if pts.is_empty() {
-        return (0, None);
-    }
     let r = radius_mm * UNITS_PER_MM;
     let r2 = r * r;
     let cell = r.max(1.0);
@@ -254,35 +274,50 @@ fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i3
             (p.1 as f64 / cell).floor() as i64,
         )
     };
-    let mut sorted: Vec<((i64, i64), (i32, i32))> = pts.iter().map(|&p| (key(p), p)).collect();
+    let mut sorted: Vec<((i64, i64), (i32, i32))> = events
+        .iter()
+        .filter(|e| e.kind == NeedleKind::Stitch)
+        .map(|e| (key((e.x, e.y)), (e.x, e.y)))
+        .collect();
+    if sorted.is_empty() {
+        return (0, None);
+    }
     sorted.sort_unstable();
+    // (cell, position, stitches at that position)
+    type Hole = ((i64, i64), (i32, i32), u32);
+    let mut holes: Vec<Hole> = Vec::with_capacity(sorted.len());
+    for (k, p) in sorted {
+        match holes.last_mut() {
+            Some(last) if last.1 == p => last.2 += 1,
+            _ => holes.push((k, p, 1)),
+        }
+    }
+    let mut lo = [0usize; 3];
+    let mut hi = [0usize; 3];
     let mut best = (0u32, None);
-    // Many stitches share a position; count each distinct position once.
-    let mut i = 0;
-    while i < sorted.len() {
-        let p = sorted[i].1;
-        let (kx, ky) = sorted[i].0;
+    for &((kx, ky), p, _) in &holes {
         let mut count = 0u32;
-        for cx in kx - 1..=kx + 1 {
-            for cy in ky - 1..=ky + 1 {
-                let lo = sorted.partition_point(|s| s.0 < (cx, cy));
-                for s in sorted[lo..].iter().take_while(|s| s.0 == (cx, cy)) {
-                    let dx = s.1.0 as f64 - p.0 as f64;
-                    let dy = s.1.1 as f64 - p.1 as f64;
-                    if dx * dx + dy * dy <= r2 {
-                        count += 1;
-                    }
+        for (d, dx) in (-1i64..=1).enumerate() {
+            let first = (kx + dx, ky - 1);
+            let last = (kx + dx, ky + 1);
+            while lo[d] < holes.len() && holes[lo[d]].0 < first {
+                lo[d] += 1;
+            }
+            hi[d] = hi[d].max(lo[d]);
+            while hi[d] < holes.len() && holes[hi[d]].0 <= last {
+                hi[d] += 1;
+            }
+            for h in &holes[lo[d]..hi[d]] {
+                let ddx = h.1.0 as f64 - p.0 as f64;
+                let ddy = h.1.1 as f64 - p.1 as f64;
+                if ddx * ddx + ddy * ddy <= r2 {
+                    count += h.2;
                 }
             }
         }
         if count > best.0 {
             best = (count, Some(p));
         }
-        let mut j = i + 1;
-        while j < sorted.len() && sorted[j].1 == p {
-            j += 1;
-        }
-        i = j;
     }
     best
 }
@@ -345,6 +380,45 @@ mod tests {
             !text.iter().any(|t| t.starts_with("hoop_width_mm:")),
             "{text:?}"
         );
+    }
+
+    #[test]
+    fn penetration_sweep_matches_all_pairs_on_random_clusters() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for trial in 0..40 {
+            // Clustered points with repeats, negative coordinates included.
+            let n = rng.random_range(1..400);
+            let spread = rng.random_range(2..60);
+            let events: Vec<MachineEvent> = (0..n)
+                .map(|_| {
+                    ev(
+                        NeedleKind::Stitch,
+                        rng.random_range(-spread..=spread),
+                        rng.random_range(-spread..=spread),
+                    )
+                })
+                .collect();
+            let radius_mm = [0.1, 0.25, 0.3, 0.75][trial % 4];
+            let r2 = (radius_mm * UNITS_PER_MM).powi(2);
+            let brute = events
+                .iter()
+                .map(|a| {
+                    events
+                        .iter()
+                        .filter(|b| {
+                            let (dx, dy) = ((a.x - b.x) as f64, (a.y - b.y) as f64);
+                            dx * dx + dy * dy <= r2
+                        })
+                        .count() as u32
+                })
+                .max()
+                .unwrap();
+            let (count, at) = max_penetrations(&events, radius_mm);
+            assert_eq!(count, brute, "trial {trial}");
+            let at = at.unwrap();
+            assert!(events.iter().any(|e| (e.x, e.y) == at));
+        }
     }
 
     #[test]

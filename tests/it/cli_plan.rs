@@ -513,3 +513,64 @@ mod props {
         }
     }
 }
+
+#[test]
+fn plan_dst_writes_the_machine_file_in_the_same_run() {
+    let d = scratch();
+    let dir = d.path();
+    maps(dir);
+    let out = cli_ok(
+        dir,
+        &[
+            "plan",
+            "--density",
+            "flat.png",
+            "--direction",
+            "hor.png",
+            "--points",
+            "600",
+            "--planner",
+            "tree",
+            "--out",
+            "p.json",
+            "--dst",
+            "p.dst",
+        ],
+    );
+    assert!(out.contains("wrote"), "{out}");
+    let plan = json(dir, "p.json");
+    let stitches = plan["needle_events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == "stitch")
+        .count();
+    // The independent reader sees the plan's stitches (pyembroidery counts
+    // the travel to the first stitch as jumps, not stitches).
+    let dst = dir.join("p.dst");
+    let got = crate::support::run_python(
+        "import sys, pyembroidery as p\n\
+         pat = p.read_dst(sys.argv[1])\n\
+         print(sum(1 for s in pat.stitches if s[2] == p.STITCH))",
+        &[dst.to_str().unwrap()],
+    );
+    assert_eq!(got.trim().parse::<usize>().unwrap(), stitches);
+    // An unwritable machine file is an error naming --dst.
+    crate::support::cli_err(
+        dir,
+        &[
+            "plan",
+            "--density",
+            "flat.png",
+            "--points",
+            "50",
+            "--planner",
+            "tsp",
+            "--out",
+            "q.json",
+            "--dst",
+            "no/such/dir/q.dst",
+        ],
+        "--dst",
+    );
+}

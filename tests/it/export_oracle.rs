@@ -630,3 +630,70 @@ pe.write_dst(r, sys.argv[2], {"full_jump": True})
         assert_same_path(&path.display().to_string(), &mine, &theirs);
     }
 }
+
+/// Needle events of a real plan: a built-in density (and direction) map,
+/// CVT points, the tree planner, the walk with its limits.
+fn real_plan(
+    density: &str,
+    direction: Option<&str>,
+    points: usize,
+    boundaries: bool,
+) -> Vec<NeedleEvent> {
+    use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize, examples};
+    use anistitch::pipeline::{PlanParams, plan};
+    let fabric = FabricSize::default();
+    let limits = DecodeLimits::default();
+    let d = DensityMap::from_png(&examples::png(density, 128).unwrap(), fabric, &limits).unwrap();
+    let dir = direction
+        .map(|n| DirectionMap::from_png(&examples::png(n, 128).unwrap(), fabric, &limits).unwrap());
+    let params = PlanParams {
+        points,
+        boundaries: if boundaries {
+            examples::circle_boundaries(fabric, 48, 1.02)
+        } else {
+            Vec::new()
+        },
+        seed: 3,
+        ..PlanParams::default()
+    };
+    let doc = plan(
+        &d,
+        dir.as_ref(),
+        &params,
+        &std::sync::atomic::AtomicBool::new(false),
+    )
+    .unwrap();
+    doc.needle_events
+}
+
+#[test]
+fn oracle_reads_real_plans_of_the_example_maps() {
+    let count = |ev: &[NeedleEvent], k: NeedleKind| ev.iter().filter(|e| e.kind == k).count();
+    let cfg = ExportConfig {
+        placement: export::Placement::CentreFabric {
+            width_mm: 100.0,
+            height_mm: 100.0,
+        },
+        ..Default::default()
+    };
+    // Flat density, horizontal stitches: the tree walk sews each edge down
+    // and back, so 6 000 points give more than 10 000 stitches.
+    let flat = real_plan("flat", Some("horizontal"), 6000, false);
+    assert!(
+        count(&flat, NeedleKind::Stitch) > 10_000,
+        "{}",
+        count(&flat, NeedleKind::Stitch)
+    );
+    check_formats("real-flat", &flat, &cfg);
+    let gradient = real_plan("gradient", Some("concentric"), 2000, false);
+    check_formats("real-gradient", &gradient, &cfg);
+    // Boundaries around the circles close regions off: each is planned
+    // apart and joined by jump + trim, so the file has several trims.
+    let circles = real_plan("circles", Some("circles-tangent"), 3000, true);
+    assert!(
+        count(&circles, NeedleKind::Trim) >= 3,
+        "{}",
+        count(&circles, NeedleKind::Trim)
+    );
+    check_formats("real-circles", &circles, &cfg);
+}
