@@ -188,3 +188,103 @@ async fn kill_9_mid_optimization_then_restart_resumes_from_checkpoint() {
         .unwrap();
     assert_eq!(n, 1);
 }
+
+/// A fresh PostgreSQL database on the local server (trust auth), dropped
+/// at the end: apalis-postgres keeps its queue in a fixed `apalis` schema,
+/// so a database per test is the unit of isolation.
+struct PgDatabase {
+    admin: sqlx::PgPool,
+    name: String,
+}
+
+impl PgDatabase {
+    async fn create() -> PgDatabase {
+        let admin = sqlx::postgres::PgPoolOptions::new()
+            .max_connections(2)
+            .connect("postgres://127.0.0.1:5432/test")
+            .await
+            .expect("PostgreSQL on 127.0.0.1:5432 (database `test`)");
+        let name = format!("anistitch_t_{}", uuid::Uuid::new_v4().simple());
+        // The name is ours (a UUID in hex), not input.
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+            .execute(&admin)
+            .await
+            .unwrap();
+        PgDatabase { admin, name }
+    }
+
+    fn url(&self) -> String {
+        format!("postgres://127.0.0.1:5432/{}", self.name)
+    }
+
+    async fn drop_now(self) {
+        let _ = sqlx::query(sqlx::AssertSqlSafe(format!(
+            "DROP DATABASE IF EXISTS {} WITH (FORCE)",
+            self.name
+        )))
+        .execute(&self.admin)
+        .await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_postgres_replicas_one_killed_every_job_succeeds_exactly_once() {
+    let db = PgDatabase::create().await;
+    let (da, dbb) = (scratch(), scratch());
+    let c = reqwest::Client::new();
+    let mut a = Node::start(da.path(), Some(&db.url()));
+    let b = Node::start(dbb.path(), Some(&db.url()));
+    let mut ids = vec![];
+    for k in 0..20 {
+        let base = if k % 2 == 0 { &a.base } else { &b.base };
+        let job = post(
+            &c,
+            base,
+            json!({"kind": "optimize", "generations": 8, "ms_per_generation": 60}),
+        )
+        .await;
+        ids.push(job["id"].as_str().unwrap().to_string());
+    }
+    // Any replica answers any job.
+    for id in &ids {
+        get(&c, &b.base, id).await;
+    }
+    // Kill A while it runs something.
+    let t0 = Instant::now();
+    loop {
+        let mut running_on_a = false;
+        for id in &ids {
+            let j = get(&c, &a.base, id).await;
+            running_on_a |= j["status"] == "processing";
+        }
+        if running_on_a || t0.elapsed() > Duration::from_secs(20) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    a.kill9();
+    let mut taken_over = 0;
+    for id in &ids {
+        let done = wait(&c, &b.base, id, Duration::from_secs(90), terminal).await;
+        assert_eq!(done["status"], "succeeded", "{done:#}");
+        taken_over += usize::from(done["attempt"].as_u64() >= Some(2));
+        let (hist, _) = history(&c, &b.base, id).await;
+        assert_eq!(hist, (1..=8).collect::<Vec<u64>>(), "{id}: generations");
+    }
+    // The kill orphaned work that B then took over and finished.
+    assert!(taken_over >= 1, "no job was running on the killed replica");
+    drop(b);
+    let pool = sqlx::PgPool::connect(&db.url()).await.unwrap();
+    let rows: Vec<(String, i64)> =
+        sqlx::query_as("SELECT id::TEXT, completions::BIGINT FROM anistitch_jobs")
+            .fetch_all(&pool)
+            .await
+            .unwrap();
+    pool.close().await;
+    assert_eq!(rows.len(), 20, "no job lost, none duplicated");
+    for (id, n) in &rows {
+        assert!(ids.contains(id));
+        assert_eq!(*n, 1, "{id} completed {n} times");
+    }
+    db.drop_now().await;
+}
