@@ -99,7 +99,12 @@ impl AppState {
         runners: Vec<Arc<dyn crate::jobs::JobRunner>>,
     ) -> Result<Self, ServeError> {
         config.validate()?;
-        let store = Store::open_sqlite(&config.data_dir, config.retention.clone()).await?;
+        let store = Store::open(
+            config.database.as_deref(),
+            &config.data_dir,
+            config.retention.clone(),
+        )
+        .await?;
         let jobs = crate::jobs::open(
             config.database.as_deref(),
             &config.data_dir,

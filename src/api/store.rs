@@ -2,8 +2,11 @@
 //! the input maps), so that a plan's URLs stay valid across restarts.
 //!
 //! The default backend is an embedded SQLite file in the data directory
-//! (sqlx, WAL, one process). The store is an enum over sqlx pools so that a
-//! PostgreSQL backend can join for scale-out without touching handlers.
+//! (sqlx, WAL, one process); with `--database postgres://…` the same tables
+//! live in PostgreSQL, so that several replicas share one store (the jobs
+//! use the same database). Every statement is written once, in the SQL both
+//! speak (`$n` parameters, `ON CONFLICT`, `CAST`), and run on whichever pool
+//! the store holds.
 //! Retention: every plan expires after a TTL, and when the stored bytes
 //! exceed a cap the oldest plans are deleted first.
 //!
@@ -12,8 +15,9 @@
 
 use super::config::Retention;
 use chrono::{DateTime, TimeZone, Utc};
+use sqlx::postgres::PgPoolOptions;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
+use sqlx::{PgPool, Row, SqlitePool};
 use std::path::Path;
 use std::time::Duration;
 use uuid::Uuid;
@@ -28,6 +32,8 @@ pub enum StoreError {
     },
     #[error("database: {0}")]
     Db(#[from] sqlx::Error),
+    #[error("`{url}` is neither a postgres:// URL nor empty (the embedded SQLite file)")]
+    BadUrl { url: String },
     #[error("plan of {size} bytes exceeds the store cap of {cap} bytes")]
     TooLarge { size: u64, cap: u64 },
 }
@@ -62,6 +68,17 @@ pub struct Swept {
 #[derive(Clone, Debug)]
 pub enum Backend {
     Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
+
+/// Run the same statements on whichever pool `$b` is.
+macro_rules! on_pool {
+    ($b:expr, $p:ident => $body:expr) => {
+        match $b {
+            Backend::Sqlite($p) => $body,
+            Backend::Postgres($p) => $body,
+        }
+    };
 }
 
 /// The store. Cheap to clone.
@@ -91,6 +108,26 @@ const SQLITE_SCHEMA: &[&str] = &[
     )",
 ];
 
+const POSTGRES_SCHEMA: &[&str] = &[
+    "CREATE TABLE IF NOT EXISTS plans (
+        id TEXT PRIMARY KEY NOT NULL,
+        created_at BIGINT NOT NULL,
+        expires_at BIGINT NOT NULL,
+        resource BYTEA NOT NULL,
+        size_bytes BIGINT NOT NULL
+    )",
+    "CREATE INDEX IF NOT EXISTS plans_created ON plans (created_at)",
+    "CREATE INDEX IF NOT EXISTS plans_expires ON plans (expires_at)",
+    "CREATE TABLE IF NOT EXISTS plan_artefacts (
+        plan_id TEXT NOT NULL REFERENCES plans (id) ON DELETE CASCADE,
+        name TEXT NOT NULL,
+        media_type TEXT NOT NULL,
+        etag TEXT NOT NULL,
+        body BYTEA NOT NULL,
+        PRIMARY KEY (plan_id, name)
+    )",
+];
+
 fn millis(t: DateTime<Utc>) -> i64 {
     t.timestamp_millis()
 }
@@ -100,6 +137,26 @@ fn from_millis(ms: i64) -> DateTime<Utc> {
 }
 
 impl Store {
+    /// The store on `database` (`postgres://…`), or the embedded SQLite
+    /// file in `data_dir` when None.
+    pub async fn open(
+        database: Option<&str>,
+        data_dir: &Path,
+        retention: Retention,
+    ) -> Result<Self, StoreError> {
+        match database {
+            None => Self::open_sqlite(data_dir, retention).await,
+            Some(url) if url.starts_with("postgres://") || url.starts_with("postgresql://") => {
+                Self::open_postgres(url, retention).await
+            }
+            // A sqlite:// URL is the jobs' business; plans stay in the data dir.
+            Some(url) if url.starts_with("sqlite:") => Self::open_sqlite(data_dir, retention).await,
+            Some(url) => Err(StoreError::BadUrl {
+                url: url.to_string(),
+            }),
+        }
+    }
+
     /// Open (creating when missing) `anistitch.sqlite` in `data_dir`.
     pub async fn open_sqlite(data_dir: &Path, retention: Retention) -> Result<Self, StoreError> {
         std::fs::create_dir_all(data_dir).map_err(|source| StoreError::DataDir {
@@ -126,6 +183,29 @@ impl Store {
         })
     }
 
+    /// The plan tables in PostgreSQL at `url`, shared by every replica.
+    pub async fn open_postgres(url: &str, retention: Retention) -> Result<Self, StoreError> {
+        let pool = PgPoolOptions::new()
+            .max_connections(8)
+            .acquire_timeout(Duration::from_secs(10))
+            .connect(url)
+            .await?;
+        // Replicas starting together race on CREATE IF NOT EXISTS (it is
+        // not atomic in PostgreSQL): serialise them on an advisory lock.
+        let mut tx = pool.begin().await?;
+        sqlx::query("SELECT pg_advisory_xact_lock(7318001)")
+            .execute(&mut *tx)
+            .await?;
+        for stmt in POSTGRES_SCHEMA {
+            sqlx::query(*stmt).execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(Store {
+            backend: Backend::Postgres(pool),
+            retention,
+        })
+    }
+
     /// The pool, for modules that keep their own tables in the same file.
     pub fn backend(&self) -> &Backend {
         &self.backend
@@ -137,11 +217,9 @@ impl Store {
 
     /// Is the database answering?
     pub async fn ping(&self) -> Result<(), StoreError> {
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                sqlx::query("SELECT 1").execute(p).await?;
-            }
-        }
+        on_pool!(&self.backend, p => {
+            sqlx::query("SELECT 1").execute(p).await?;
+        });
         Ok(())
     }
 
@@ -165,36 +243,34 @@ impl Store {
         let expires = now
             .checked_add_signed(ttl)
             .unwrap_or(DateTime::<Utc>::MAX_UTC);
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                let mut tx = p.begin().await?;
+        on_pool!(&self.backend, p => {
+            let mut tx = p.begin().await?;
+            sqlx::query(
+                "INSERT INTO plans (id, created_at, expires_at, resource, size_bytes)
+                 VALUES ($1, $2, $3, $4, $5)",
+            )
+            .bind(id.to_string())
+            .bind(millis(now))
+            .bind(millis(expires))
+            .bind(resource.clone())
+            .bind(size as i64)
+            .execute(&mut *tx)
+            .await?;
+            for a in artefacts {
                 sqlx::query(
-                    "INSERT INTO plans (id, created_at, expires_at, resource, size_bytes)
-                     VALUES (?, ?, ?, ?, ?)",
+                    "INSERT INTO plan_artefacts (plan_id, name, media_type, etag, body)
+                     VALUES ($1, $2, $3, $4, $5)",
                 )
                 .bind(id.to_string())
-                .bind(millis(now))
-                .bind(millis(expires))
-                .bind(resource.clone())
-                .bind(size as i64)
+                .bind(a.name)
+                .bind(a.media_type)
+                .bind(a.etag)
+                .bind(a.body)
                 .execute(&mut *tx)
                 .await?;
-                for a in artefacts {
-                    sqlx::query(
-                        "INSERT INTO plan_artefacts (plan_id, name, media_type, etag, body)
-                         VALUES (?, ?, ?, ?, ?)",
-                    )
-                    .bind(id.to_string())
-                    .bind(a.name)
-                    .bind(a.media_type)
-                    .bind(a.etag)
-                    .bind(a.body)
-                    .execute(&mut *tx)
-                    .await?;
-                }
-                tx.commit().await?;
             }
-        }
+            tx.commit().await?;
+        });
         self.enforce_cap(Some(id)).await?;
         Ok(StoredPlan {
             id,
@@ -210,24 +286,22 @@ impl Store {
         id: Uuid,
         now: DateTime<Utc>,
     ) -> Result<Option<StoredPlan>, StoreError> {
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                let row = sqlx::query(
-                    "SELECT created_at, expires_at, resource FROM plans
-                     WHERE id = ? AND expires_at > ?",
-                )
-                .bind(id.to_string())
-                .bind(millis(now))
-                .fetch_optional(p)
-                .await?;
-                Ok(row.map(|r| StoredPlan {
-                    id,
-                    created_at: from_millis(r.get(0)),
-                    expires_at: from_millis(r.get(1)),
-                    resource: r.get(2),
-                }))
-            }
-        }
+        on_pool!(&self.backend, p => {
+            let row = sqlx::query(
+                "SELECT created_at, expires_at, resource FROM plans
+                 WHERE id = $1 AND expires_at > $2",
+            )
+            .bind(id.to_string())
+            .bind(millis(now))
+            .fetch_optional(p)
+            .await?;
+            Ok(row.map(|r| StoredPlan {
+                id,
+                created_at: from_millis(r.get(0)),
+                expires_at: from_millis(r.get(1)),
+                resource: r.get(2),
+            }))
+        })
     }
 
     /// A stored artefact of a live plan.
@@ -237,26 +311,24 @@ impl Store {
         name: &str,
         now: DateTime<Utc>,
     ) -> Result<Option<Artefact>, StoreError> {
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                let row = sqlx::query(
-                    "SELECT a.media_type, a.etag, a.body FROM plan_artefacts a
-                     JOIN plans p ON p.id = a.plan_id
-                     WHERE a.plan_id = ? AND a.name = ? AND p.expires_at > ?",
-                )
-                .bind(id.to_string())
-                .bind(name.to_string())
-                .bind(millis(now))
-                .fetch_optional(p)
-                .await?;
-                Ok(row.map(|r| Artefact {
-                    name: name.to_string(),
-                    media_type: r.get(0),
-                    etag: r.get(1),
-                    body: r.get(2),
-                }))
-            }
-        }
+        on_pool!(&self.backend, p => {
+            let row = sqlx::query(
+                "SELECT a.media_type, a.etag, a.body FROM plan_artefacts a
+                 JOIN plans p ON p.id = a.plan_id
+                 WHERE a.plan_id = $1 AND a.name = $2 AND p.expires_at > $3",
+            )
+            .bind(id.to_string())
+            .bind(name.to_string())
+            .bind(millis(now))
+            .fetch_optional(p)
+            .await?;
+            Ok(row.map(|r| Artefact {
+                name: name.to_string(),
+                media_type: r.get(0),
+                etag: r.get(1),
+                body: r.get(2),
+            }))
+        })
     }
 
     /// Add (or replace) an artefact of an existing plan, e.g. a
@@ -264,90 +336,85 @@ impl Store {
     /// plan is gone.
     pub async fn put_artefact(&self, id: Uuid, a: Artefact) -> Result<bool, StoreError> {
         let added = a.body.len() as i64;
-        let stored = match &self.backend {
-            Backend::Sqlite(p) => {
-                let mut tx = p.begin().await?;
-                let old: Option<i64> = sqlx::query_scalar(
-                    "SELECT length(body) FROM plan_artefacts WHERE plan_id = ? AND name = ?",
-                )
+        let stored = on_pool!(&self.backend, p => {
+            let mut tx = p.begin().await?;
+            let old: Option<i64> = sqlx::query_scalar(
+                "SELECT CAST(length(body) AS BIGINT) FROM plan_artefacts
+                 WHERE plan_id = $1 AND name = $2",
+            )
+            .bind(id.to_string())
+            .bind(a.name.clone())
+            .fetch_optional(&mut *tx)
+            .await?;
+            let updated = sqlx::query("UPDATE plans SET size_bytes = size_bytes + $1 WHERE id = $2")
+                .bind(added - old.unwrap_or(0))
                 .bind(id.to_string())
-                .bind(a.name.clone())
-                .fetch_optional(&mut *tx)
-                .await?;
-                let updated =
-                    sqlx::query("UPDATE plans SET size_bytes = size_bytes + ? WHERE id = ?")
-                        .bind(added - old.unwrap_or(0))
-                        .bind(id.to_string())
-                        .execute(&mut *tx)
-                        .await?
-                        .rows_affected();
-                if updated == 0 {
-                    return Ok(false);
-                }
-                sqlx::query(
-                    "INSERT OR REPLACE INTO plan_artefacts (plan_id, name, media_type, etag, body)
-                     VALUES (?, ?, ?, ?, ?)",
-                )
-                .bind(id.to_string())
-                .bind(a.name)
-                .bind(a.media_type)
-                .bind(a.etag)
-                .bind(a.body)
                 .execute(&mut *tx)
-                .await?;
-                tx.commit().await?;
-                true
+                .await?
+                .rows_affected();
+            if updated == 0 {
+                return Ok(false);
             }
-        };
+            sqlx::query(
+                "INSERT INTO plan_artefacts (plan_id, name, media_type, etag, body)
+                 VALUES ($1, $2, $3, $4, $5)
+                 ON CONFLICT (plan_id, name) DO UPDATE SET
+                   media_type = excluded.media_type, etag = excluded.etag, body = excluded.body",
+            )
+            .bind(id.to_string())
+            .bind(a.name)
+            .bind(a.media_type)
+            .bind(a.etag)
+            .bind(a.body)
+            .execute(&mut *tx)
+            .await?;
+            tx.commit().await?;
+            true
+        });
         self.enforce_cap(Some(id)).await?;
         Ok(stored)
     }
 
     /// Bytes held by all plans.
     pub async fn total_bytes(&self) -> Result<u64, StoreError> {
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                let n: Option<i64> = sqlx::query_scalar("SELECT SUM(size_bytes) FROM plans")
+        on_pool!(&self.backend, p => {
+            let n: Option<i64> =
+                sqlx::query_scalar("SELECT CAST(SUM(size_bytes) AS BIGINT) FROM plans")
                     .fetch_one(p)
                     .await?;
-                Ok(n.unwrap_or(0).max(0) as u64)
-            }
-        }
+            Ok(n.unwrap_or(0).max(0) as u64)
+        })
     }
 
     /// Number of live plans.
     pub async fn count_plans(&self) -> Result<u64, StoreError> {
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM plans")
-                    .fetch_one(p)
-                    .await?;
-                Ok(n.max(0) as u64)
-            }
-        }
+        on_pool!(&self.backend, p => {
+            let n: i64 = sqlx::query_scalar("SELECT CAST(COUNT(*) AS BIGINT) FROM plans")
+                .fetch_one(p)
+                .await?;
+            Ok(n.max(0) as u64)
+        })
     }
 
     /// Delete expired plans, then enforce the size cap.
     pub async fn sweep(&self, now: DateTime<Utc>) -> Result<Swept, StoreError> {
-        let expired = match &self.backend {
-            Backend::Sqlite(p) => {
-                let mut tx = p.begin().await?;
-                sqlx::query(
-                    "DELETE FROM plan_artefacts WHERE plan_id IN
-                     (SELECT id FROM plans WHERE expires_at <= ?)",
-                )
+        let expired = on_pool!(&self.backend, p => {
+            let mut tx = p.begin().await?;
+            sqlx::query(
+                "DELETE FROM plan_artefacts WHERE plan_id IN
+                 (SELECT id FROM plans WHERE expires_at <= $1)",
+            )
+            .bind(millis(now))
+            .execute(&mut *tx)
+            .await?;
+            let n = sqlx::query("DELETE FROM plans WHERE expires_at <= $1")
                 .bind(millis(now))
                 .execute(&mut *tx)
-                .await?;
-                let n = sqlx::query("DELETE FROM plans WHERE expires_at <= ?")
-                    .bind(millis(now))
-                    .execute(&mut *tx)
-                    .await?
-                    .rows_affected();
-                tx.commit().await?;
-                n
-            }
-        };
+                .await?
+                .rows_affected();
+            tx.commit().await?;
+            n
+        });
         let evicted = self.enforce_cap(None).await?;
         Ok(Swept { expired, evicted })
     }
@@ -361,43 +428,39 @@ impl Store {
         }
         let keep = keep.map(|k| k.to_string()).unwrap_or_default();
         let mut evicted = 0;
-        match &self.backend {
-            Backend::Sqlite(p) => {
-                let rows = sqlx::query(
-                    "SELECT id, size_bytes FROM plans WHERE id != ? ORDER BY created_at, id",
-                )
-                .bind(keep)
-                .fetch_all(p)
-                .await?;
-                for r in rows {
-                    if total <= cap {
-                        break;
-                    }
-                    let id: String = r.get(0);
-                    let size: i64 = r.get(1);
-                    let mut tx = p.begin().await?;
-                    sqlx::query("DELETE FROM plan_artefacts WHERE plan_id = ?")
-                        .bind(id.clone())
-                        .execute(&mut *tx)
-                        .await?;
-                    sqlx::query("DELETE FROM plans WHERE id = ?")
-                        .bind(id)
-                        .execute(&mut *tx)
-                        .await?;
-                    tx.commit().await?;
-                    total = total.saturating_sub(size.max(0) as u64);
-                    evicted += 1;
+        on_pool!(&self.backend, p => {
+            let rows = sqlx::query(
+                "SELECT id, size_bytes FROM plans WHERE id != $1 ORDER BY created_at, id",
+            )
+            .bind(keep)
+            .fetch_all(p)
+            .await?;
+            for r in rows {
+                if total <= cap {
+                    break;
                 }
+                let id: String = r.get(0);
+                let size: i64 = r.get(1);
+                let mut tx = p.begin().await?;
+                sqlx::query("DELETE FROM plan_artefacts WHERE plan_id = $1")
+                    .bind(id.clone())
+                    .execute(&mut *tx)
+                    .await?;
+                sqlx::query("DELETE FROM plans WHERE id = $1")
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+                tx.commit().await?;
+                total = total.saturating_sub(size.max(0) as u64);
+                evicted += 1;
             }
-        }
+        });
         Ok(evicted)
     }
 
     /// Close the pool (checkpointing the WAL).
     pub async fn close(&self) {
-        match &self.backend {
-            Backend::Sqlite(p) => p.close().await,
-        }
+        on_pool!(&self.backend, p => p.close().await)
     }
 }
 
@@ -412,6 +475,78 @@ mod tests {
             etag: format!("\"{name}\""),
             body: vec![7; n],
         }
+    }
+
+    /// A fresh PostgreSQL database on the local server, for the same
+    /// behaviour on the scale-out backend.
+    async fn postgres_url() -> (sqlx::PgPool, String) {
+        let admin = PgPool::connect("postgres://127.0.0.1:5432/test")
+            .await
+            .expect("PostgreSQL on 127.0.0.1:5432 (database `test`)");
+        let name = format!("anistitch_store_{}", Uuid::new_v4().simple());
+        // The name is ours (a UUID in hex), not input.
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+            .execute(&admin)
+            .await
+            .unwrap();
+        (admin, format!("postgres://127.0.0.1:5432/{name}"))
+    }
+
+    async fn drop_database(admin: sqlx::PgPool, url: &str) {
+        let name = url.rsplit('/').next().unwrap();
+        let _ = sqlx::query(sqlx::AssertSqlSafe(format!(
+            "DROP DATABASE IF EXISTS {name} WITH (FORCE)"
+        )))
+        .execute(&admin)
+        .await;
+    }
+
+    #[tokio::test]
+    async fn postgres_backend_keeps_replaces_and_evicts_like_sqlite() {
+        let (admin, url) = postgres_url().await;
+        let ret = Retention {
+            max_bytes: 1000,
+            ttl: Duration::from_secs(60),
+            ..Retention::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let s = Store::open(Some(&url), dir.path(), ret.clone())
+            .await
+            .unwrap();
+        assert!(matches!(s.backend(), Backend::Postgres(_)));
+        // A second replica opening the same database sees the same plans.
+        let s2 = Store::open(Some(&url), dir.path(), ret).await.unwrap();
+        let t0 = Utc.timestamp_millis_opt(5_000_000).unwrap();
+        let ids: Vec<Uuid> = (0..4).map(|_| Uuid::now_v7()).collect();
+        for (k, id) in ids.iter().enumerate() {
+            let t = t0 + chrono::Duration::seconds(k as i64);
+            s.insert_plan(*id, vec![b' '; 100], vec![art("x", 200)], t)
+                .await
+                .unwrap();
+        }
+        assert!(s2.get_plan(ids[0], t0).await.unwrap().is_none());
+        assert_eq!(s2.total_bytes().await.unwrap(), 900);
+        assert_eq!(s2.count_plans().await.unwrap(), 3);
+        assert_eq!(
+            s2.get_artefact(ids[2], "x", t0)
+                .await
+                .unwrap()
+                .unwrap()
+                .body,
+            vec![7; 200]
+        );
+        // Replacing an artefact updates the size, growing evicts the oldest.
+        assert!(s2.put_artefact(ids[3], art("x", 100)).await.unwrap());
+        assert_eq!(s.total_bytes().await.unwrap(), 800);
+        assert!(s.put_artefact(ids[3], art("y", 300)).await.unwrap());
+        assert!(s.get_plan(ids[1], t0).await.unwrap().is_none());
+        assert_eq!(s.total_bytes().await.unwrap(), 800);
+        let swept = s.sweep(t0 + chrono::Duration::seconds(70)).await.unwrap();
+        assert_eq!(swept.expired, 2);
+        assert_eq!(s.count_plans().await.unwrap(), 0);
+        s.close().await;
+        s2.close().await;
+        drop_database(admin, &url).await;
     }
 
     #[tokio::test]
@@ -485,6 +620,9 @@ mod tests {
         assert!(s.get_plan(ids[3], t0).await.unwrap().is_some());
         assert_eq!(s.total_bytes().await.unwrap(), 900);
         // A plan bigger than the cap is refused outright.
+        // Replacing an artefact counts the difference only.
+        assert!(s.put_artefact(ids[3], art("y", 100)).await.unwrap());
+        assert_eq!(s.total_bytes().await.unwrap(), 700);
         let err = s
             .insert_plan(Uuid::now_v7(), vec![0; 1001], vec![], t0)
             .await
