@@ -16,6 +16,7 @@ pub mod jobs;
 pub mod maps;
 pub mod needle;
 pub mod pipeline;
+pub mod plan_run;
 pub mod planning;
 pub mod sampling;
 pub mod sim;

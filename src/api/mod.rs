@@ -17,6 +17,7 @@ pub mod jobs;
 pub mod metrics;
 pub mod openapi;
 pub mod ops;
+pub mod plans;
 pub mod problem;
 pub mod respond;
 pub mod store;
@@ -127,6 +128,7 @@ fn v1_routes(state: &AppState) -> Router<AppState> {
     Router::new()
         .route("/v1/examples", get(examples::list))
         .route("/v1/examples/{file}", get(examples::png))
+        .merge(plans::routes())
         .merge(jobs::routes())
         .route_layer(from_fn_with_state(state.keys.clone(), auth::require_key))
 }
@@ -162,6 +164,10 @@ pub fn router(state: AppState) -> Router {
         .layer(PropagateRequestIdLayer::new(REQUEST_ID))
         .layer(from_fn_with_state(state.metrics.clone(), metrics::track))
         .layer(axum::middleware::from_fn(problem::problem_net))
+        .layer(from_fn_with_state(
+            limits.max_body_bytes,
+            problem::body_limit_problem,
+        ))
         .layer(CatchPanicLayer::custom(problem::panic_response))
         .option_layer(cors)
         .layer(RequestBodyTimeoutLayer::new(Duration::from_secs(30)))

@@ -55,6 +55,7 @@ impl Modify for BearerAuth {
 /// The document.
 pub fn spec() -> utoipa::openapi::OpenApi {
     let mut doc = ApiDoc::openapi();
+    doc.merge(super::plans::PlansDoc::openapi());
     doc.merge(super::jobs::JobsDoc::openapi());
     doc
 }

@@ -282,6 +282,30 @@ pub async fn problem_net(req: Request, next: Next) -> Response {
     out
 }
 
+/// Middleware: a 413 from the body-limit layer (a declared `Content-Length`
+/// over the limit is refused before any handler runs) becomes a problem
+/// that states the limit, like the handlers' own 413s.
+pub async fn body_limit_problem(
+    axum::extract::State(limit): axum::extract::State<usize>,
+    req: Request,
+    next: Next,
+) -> Response {
+    let res = next.run(req).await;
+    let is_problem = res
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with(PROBLEM_JSON));
+    if res.status() != StatusCode::PAYLOAD_TOO_LARGE || is_problem {
+        return res;
+    }
+    ApiError::PayloadTooLarge {
+        limit: Some(limit),
+        detail: format!("the request body exceeds the limit of {limit} bytes"),
+    }
+    .into_response()
+}
+
 /// `CatchPanicLayer` handler: a panic becomes a logged, generic 500.
 pub fn panic_response(err: Box<dyn std::any::Any + Send + 'static>) -> Response<Body> {
     let msg = err

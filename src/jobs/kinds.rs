@@ -11,9 +11,10 @@
 
 use super::model::{JobError, JobKind, Progress};
 use super::runner::{Artefact, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
-use crate::export::{ExportConfig, Format, export};
-use crate::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize, examples};
-use crate::pipeline::{PlanError, PlanParams, plan};
+use crate::export::Format;
+use crate::maps::{DecodeLimits, FabricSize, examples};
+use crate::pipeline::{PlanError, PlanParams};
+use crate::plan_run::{self, PlanInputs};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
@@ -55,25 +56,29 @@ fn default_example_size() -> u32 {
 pub struct PlanJob;
 
 impl PlanJob {
-    fn maps(
-        input: &JobInput,
-        fabric: FabricSize,
-    ) -> Result<(DensityMap, Option<DirectionMap>), JobError> {
-        let limits = DecodeLimits::default();
+    /// Decode and check the maps and parameters (shared with `POST /v1/plans`).
+    fn inputs(input: &JobInput, params: &PlanParams) -> Result<PlanInputs, JobError> {
         let density = input
             .files
             .get("density")
             .ok_or_else(|| JobError::invalid("density", "a density map is required"))?;
-        let density = DensityMap::from_png(density, fabric, &limits)
-            .map_err(|e| JobError::invalid("density", e))?;
-        let direction = match input.files.get("direction") {
-            Some(b) => Some(
-                DirectionMap::from_png(b, fabric, &limits)
-                    .map_err(|e| JobError::invalid("direction", e))?,
-            ),
-            None => None,
-        };
-        Ok((density, direction))
+        let direction = input.files.get("direction").map(Vec::as_slice);
+        PlanInputs::decode(density, direction, params, &DecodeLimits::default()).map_err(|e| {
+            let field = match e.field() {
+                f if f.is_empty() => "params".to_string(),
+                f => f,
+            };
+            JobError::invalid(field, e)
+        })
+    }
+
+    /// The stored params with the fabric of the request.
+    fn params_of(input: &JobInput) -> Result<PlanParams, String> {
+        let mut params: PlanParams = serde_json::from_value(input.params["params"].clone())
+            .map_err(|e| format!("stored params: {e}"))?;
+        params.fabric_mm = serde_json::from_value(input.params["fabric_mm"].clone())
+            .map_err(|e| format!("stored fabric: {e}"))?;
+        Ok(params)
     }
 }
 
@@ -112,13 +117,8 @@ impl JobRunner for PlanJob {
             params: serde_json::json!({"params": req.params, "fabric_mm": req.fabric_mm}),
             files,
         };
-        let (density, _) = Self::maps(&input, req.fabric_mm)?;
-        let mut params = req.params.clone();
-        params.fabric_mm = density.fabric();
-        params.validate().map_err(|e| match e {
-            PlanError::Invalid { field, message } => JobError::invalid(field, message),
-            other => JobError::invalid("params", other),
-        })?;
+        let params = Self::params_of(&input).map_err(|e| JobError::invalid("params", e))?;
+        Self::inputs(&input, &params)?;
         Ok(input)
     }
 
@@ -128,52 +128,28 @@ impl JobRunner for PlanJob {
 
     fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
         let t0 = Instant::now();
-        let params: PlanParams = serde_json::from_value(input.params["params"].clone())
-            .map_err(|e| RunFailure::Failed(format!("stored params: {e}")))?;
-        let fabric: FabricSize = serde_json::from_value(input.params["fabric_mm"].clone())
-            .map_err(|e| RunFailure::Failed(format!("stored fabric: {e}")))?;
-        let (density, direction) =
-            Self::maps(input, fabric).map_err(|e| RunFailure::Failed(e.to_string()))?;
+        let params = Self::params_of(input).map_err(RunFailure::Failed)?;
+        let inputs = Self::inputs(input, &params).map_err(|e| RunFailure::Failed(e.to_string()))?;
         (ctx.progress)(Progress::new(0, 1, 0, None, None, 0));
-        let doc = match plan(&density, direction.as_ref(), &params, ctx.cancel) {
+        let doc = match inputs.plan(ctx.cancel) {
             Ok(doc) => doc,
             Err(PlanError::Cancelled) => return Err(RunFailure::Stopped),
             Err(e) => return Err(RunFailure::Failed(e.to_string())),
         };
-        let mut artefacts = vec![
-            Artefact {
-                name: "plan.json".into(),
-                content_type: "application/json".into(),
-                bytes: doc.to_json(),
-            },
-            Artefact {
-                name: "preview.png".into(),
-                content_type: "image/png".into(),
-                bytes: doc.preview_png(1024),
-            },
-        ];
-        if let Some(dir) = &direction {
-            artefacts.push(Artefact {
-                name: "reversed-map.png".into(),
-                content_type: "image/png".into(),
-                bytes: doc.reversed_map_png(dir),
-            });
-        }
-        let export_cfg = ExportConfig {
-            limits: params.limits,
-            ..ExportConfig::default()
-        };
-        let dst = match export(&doc.needle_events, Format::Dst, &export_cfg) {
-            Ok(e) => {
-                artefacts.push(Artefact {
-                    name: "stitches.dst".into(),
-                    content_type: "application/octet-stream".into(),
-                    bytes: e.bytes,
-                });
-                serde_json::Value::Null
-            }
-            // The plan stands; the machine file is refused with the reason.
-            Err(e) => serde_json::Value::String(e.to_string()),
+        let files = plan_run::render(&doc, inputs.direction.as_ref(), &[Format::Dst]);
+        let artefacts = files
+            .files
+            .into_iter()
+            .map(|f| Artefact {
+                name: f.name,
+                content_type: f.media_type.into(),
+                bytes: f.bytes,
+            })
+            .collect();
+        // The plan stands; the machine file is refused with the reason.
+        let dst = match files.refused.first() {
+            Some(r) => serde_json::Value::String(r.error.to_string()),
+            None => serde_json::Value::Null,
         };
         (ctx.progress)(Progress::new(
             1,

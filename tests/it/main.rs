@@ -4,6 +4,8 @@
 mod api_examples;
 mod api_openapi;
 mod api_ops;
+mod api_plans;
+mod api_readme;
 mod api_support;
 mod cli_maps;
 mod cli_plan;
