@@ -1019,3 +1019,67 @@ async fn api_keys_guard_plans() {
     assert_eq!(r.status(), 201);
     app.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn plan_job_and_sync_plan_agree() {
+    // The `plan` job kind shares decoding, validation and rendering with
+    // POST /v1/plans: same request, same plan.json and DST.
+    let app = spawn_app(|_| {}).await;
+    let params = json!({"points": 250, "seed": 5});
+    let body = json!({"density_example": "circles", "example_size": 64,
+                      "direction_example": "concentric", "params": params});
+    let sync: Value = post_json(&app, body.clone()).await.json().await.unwrap();
+    let mut job_req = body.clone();
+    job_req["kind"] = json!("plan");
+    let r = app
+        .client
+        .post(app.url("/v1/jobs"))
+        .json(&job_req)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let t0 = Instant::now();
+    loop {
+        let j: Value = app
+            .client
+            .get(app.url(&format!("/v1/jobs/{id}")))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        match j["status"].as_str().unwrap() {
+            "succeeded" => break,
+            "failed" | "canceled" => panic!("{j}"),
+            _ => {}
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "{j}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let get = |url: String| {
+        let c = app.client.clone();
+        async move { c.get(url).send().await.unwrap().bytes().await.unwrap() }
+    };
+    for (job_name, key) in [("plan.json", "plan_json"), ("stitches.dst", "stitches_dst")] {
+        let from_job = get(app.url(&format!("/v1/jobs/{id}/result/{job_name}"))).await;
+        let from_sync = get(app.url(sync["links"][key].as_str().unwrap())).await;
+        assert_eq!(from_job, from_sync, "{job_name}");
+    }
+    // Bad input to the job is refused before it is enqueued, naming the field.
+    let r = app
+        .client
+        .post(app.url("/v1/jobs"))
+        .json(&json!({"kind": "plan", "density_example": "flat", "params": {"radius_mm": -1}}))
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 422).await;
+    assert_eq!(p["field"], "radius_mm", "{p}");
+    app.stop().await;
+}
