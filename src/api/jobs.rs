@@ -205,7 +205,7 @@ pub struct JobRequest {
 #[allow(dead_code)]
 pub struct JobUpload {
     /// The JSON request ([`JobRequest`]).
-    #[schema(value_type = String, content_media_type = "application/json")]
+    #[schema(value_type = JobRequest)]
     pub params: String,
     /// Density map PNG.
     #[schema(value_type = Option<String>, format = Binary, content_media_type = "image/png")]
@@ -441,7 +441,7 @@ async fn read_multipart(
         (JobRequest = "application/json"),
         (JobUpload = "multipart/form-data"),
     )),
-    params(("Idempotency-Key" = Option<String>, Header,
+    params(("Idempotency-Key" = Option<String>, Header, min_length = 1, max_length = 255,
         description = "Same key and same body return the same job; same key with another body is 422")),
     responses(
         (status = 202, description = "enqueued (or the job of an earlier request with the same Idempotency-Key)", body = Job,

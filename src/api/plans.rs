@@ -62,45 +62,51 @@ const DEFAULT_EXAMPLE_PX: u32 = 256;
 pub struct PlanParamsDoc {
     /// Points to sample (default 3000); at most the server's
     /// `--max-points` (default 100 000) and one per density-map pixel.
-    #[schema(minimum = 1, example = 3000)]
-    pub points: Option<u64>,
+    #[schema(required = false, minimum = 1, example = 3000)]
+    pub points: u64,
     /// Sampler (default `cvt`).
-    pub sampling: Option<SamplingDoc>,
+    #[schema(required = false)]
+    pub sampling: SamplingDoc,
     /// Planner (default `tree`).
-    pub planner: Option<PlannerDoc>,
+    #[schema(required = false)]
+    pub planner: PlannerDoc,
     /// Cost (default `thesis`).
-    pub cost: Option<CostDoc>,
+    #[schema(required = false)]
+    pub cost: CostDoc,
     /// Global ω ∈ [0, 1] (0 anisotropic … 1 isotropic); at most one of
     /// `omega`, `target_scr`, `omega_from_blue`.
     #[schema(minimum = 0.0, maximum = 1.0)]
     pub omega: Option<f64>,
     /// Take ω per point from the direction map's blue channel.
-    pub omega_from_blue: Option<bool>,
+    #[schema(required = false)]
+    pub omega_from_blue: bool,
     /// Choose ω so the plan's SCR lands near this value (needs a direction map and cost `thesis`).
     #[schema(minimum = 0.0, maximum = 10.0)]
     pub target_scr: Option<f64>,
     /// α of eq. 3.5/3.6 (default 2).
-    #[schema(minimum = 1.0, maximum = 1e6)]
-    pub alpha: Option<f64>,
+    #[schema(required = false, minimum = 1.0, maximum = 1e6)]
+    pub alpha: f64,
     /// β of eq. 3.5/3.6 (default 1.5).
-    #[schema(minimum = 1.0, maximum = 1e6)]
-    pub beta: Option<f64>,
+    #[schema(required = false, minimum = 1.0, maximum = 1e6)]
+    pub beta: f64,
     /// Neighbour radius, mm (default 5).
-    #[schema(exclusive_minimum = 0.0, maximum = 100.0)]
-    pub radius_mm: Option<f64>,
+    #[schema(required = false, exclusive_minimum = 0.0, maximum = 100.0)]
+    pub radius_mm: f64,
     /// Candidate stitches per point (default 32).
-    #[schema(minimum = 1, maximum = 256)]
-    pub max_neighbours: Option<u32>,
+    #[schema(required = false, minimum = 1, maximum = 256)]
+    pub max_neighbours: u32,
     /// No-go polylines in mm, `[[[x, y], …], …]`; none may cross itself.
-    #[schema(value_type = Option<Vec<Vec<Vec<f64>>>>)]
-    pub boundaries: Option<Vec<Vec<[f64; 2]>>>,
+    #[schema(required = false, value_type = Vec<Vec<Vec<f64>>>)]
+    pub boundaries: Vec<Vec<[f64; 2]>>,
     /// The fabric the maps cover (default 100 × 100 mm).
-    pub fabric_mm: Option<FabricDoc>,
+    #[schema(required = false)]
+    pub fabric_mm: FabricDoc,
     /// Machine limits.
-    pub limits: Option<MachineLimitsDoc>,
+    #[schema(required = false)]
+    pub limits: MachineLimitsDoc,
     /// Seed of every random choice (default 0).
-    #[schema(minimum = 0)]
-    pub seed: Option<u64>,
+    #[schema(required = false, minimum = 0)]
+    pub seed: u64,
 }
 
 /// Sampler.
@@ -147,23 +153,23 @@ pub struct FabricDoc {
 #[serde(deny_unknown_fields)]
 pub struct MachineLimitsDoc {
     /// Longest stitch, mm (default 12.1).
-    #[schema(minimum = 0.5, maximum = 12.7)]
-    pub max_stitch_mm: Option<f64>,
+    #[schema(required = false, minimum = 0.5, maximum = 12.7)]
+    pub max_stitch_mm: f64,
     /// Shortest stitch, mm (default 0.5; below `max_stitch_mm`).
-    #[schema(minimum = 0.0, maximum = 5.0)]
-    pub min_stitch_mm: Option<f64>,
+    #[schema(required = false, minimum = 0.0, maximum = 5.0)]
+    pub min_stitch_mm: f64,
     /// Most penetrations within `hole_radius_mm` of one point (default 8).
-    #[schema(minimum = 1, maximum = 1000)]
-    pub max_penetrations: Option<u32>,
+    #[schema(required = false, minimum = 1, maximum = 1000)]
+    pub max_penetrations: u32,
     /// Radius of one hole, mm (default 0.3).
-    #[schema(minimum = 0.0, maximum = 5.0)]
-    pub hole_radius_mm: Option<f64>,
+    #[schema(required = false, minimum = 0.0, maximum = 5.0)]
+    pub hole_radius_mm: f64,
     /// Hoop width, mm (default 100).
-    #[schema(minimum = 10.0, maximum = 2000.0)]
-    pub hoop_width_mm: Option<f64>,
+    #[schema(required = false, minimum = 10.0, maximum = 2000.0)]
+    pub hoop_width_mm: f64,
     /// Hoop height, mm (default 100).
-    #[schema(minimum = 10.0, maximum = 2000.0)]
-    pub hoop_height_mm: Option<f64>,
+    #[schema(required = false, minimum = 10.0, maximum = 2000.0)]
+    pub hoop_height_mm: f64,
 }
 
 /// JSON body of `POST /v1/plans`: each map as base64 PNG bytes or as the
@@ -189,7 +195,7 @@ pub struct PlanRequest {
     #[schema(minimum = 1, maximum = 2048)]
     pub example_size: Option<u32>,
     #[serde(default)]
-    #[schema(value_type = Option<PlanParamsDoc>)]
+    #[schema(value_type = PlanParamsDoc)]
     pub params: PlanParams,
 }
 
@@ -202,11 +208,11 @@ pub struct PlanUpload {
     #[schema(value_type = String, format = Binary, content_media_type = "image/png")]
     pub density: Vec<u8>,
     /// Direction map PNG (thesis normal-map encoding); isotropic when absent.
-    #[schema(value_type = Option<String>, format = Binary, content_media_type = "image/png")]
-    pub direction: Option<Vec<u8>>,
+    #[schema(value_type = String, format = Binary, content_media_type = "image/png", required = false)]
+    pub direction: Vec<u8>,
     /// The parameters as JSON.
-    #[schema(value_type = Option<PlanParamsDoc>)]
-    pub params: Option<String>,
+    #[schema(value_type = PlanParamsDoc, required = false)]
+    pub params: String,
 }
 
 /// Size and origin of an input map.
@@ -337,6 +343,18 @@ fn json_error(e: serde_path_to_error::Error<serde_json::Error>, prefix: &str) ->
     };
     use serde_json::error::Category;
     let out_of_range = msg.starts_with("number out of range");
+    // Inside a value, serde_json reports an array longer than its fixed
+    // length (a boundary point of 3 numbers) as trailing characters: a
+    // wrong value, not broken JSON.
+    let too_long = msg.starts_with("trailing characters") && !field.is_empty() && field != prefix;
+    if too_long {
+        return ApiError::invalid(
+            "invalid_parameter",
+            shown,
+            Some("a point is exactly [x, y]".into()),
+            format!("{shown}: too many numbers; a point is exactly [x, y] ({msg})"),
+        );
+    }
     match inner.classify() {
         Category::Syntax | Category::Eof | Category::Io if !out_of_range => ApiError::bad_request(
             "malformed_json",
@@ -1266,5 +1284,17 @@ mod tests {
         assert_eq!(field(r#"{"points": 10"#), "400 params");
         assert_eq!(field(r#"{"points": 10} x"#), "400 params");
         assert_eq!(field(r#"{"points": -1}"#), "422 params.points");
+        assert_eq!(
+            field(r#"{"boundaries": [[[1, 2, 3], [4, 5]]]}"#),
+            "422 params.boundaries[0][0]"
+        );
+        assert_eq!(
+            field(r#"{"boundaries": [[[1], [4, 5]]]}"#),
+            "422 params.boundaries[0][0]"
+        );
+        assert_eq!(
+            field(r#"{"boundaries": [[[1, 2,], [4, 5]]]}"#),
+            "400 params"
+        );
     }
 }

@@ -882,7 +882,12 @@ async fn refused_machine_file_answers_a_problem_and_the_plan_stands() {
     .await;
     assert_eq!(r.status(), 201);
     let v: Value = r.json().await.unwrap();
-    for name in ["stitches.dst", "stitches.pes", "stitches.exp", "stitches.jef"] {
+    for name in [
+        "stitches.dst",
+        "stitches.pes",
+        "stitches.exp",
+        "stitches.jef",
+    ] {
         let f = v["files"]
             .as_array()
             .unwrap()
