@@ -200,9 +200,10 @@ pub struct JobRequest {
     pub params: serde_json::Map<String, serde_json::Value>,
 }
 
-/// Multipart form of `POST /v1/jobs`.
+/// Multipart form of `POST /v1/jobs`. Other parts are refused.
 #[derive(Debug, ToSchema)]
 #[allow(dead_code)]
+#[serde(deny_unknown_fields)]
 pub struct JobUpload {
     /// The JSON request ([`JobRequest`]).
     #[schema(value_type = JobRequest)]
