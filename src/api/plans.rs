@@ -428,6 +428,19 @@ fn body_read_error(status: StatusCode, text: String, limit: usize) -> ApiError {
     }
 }
 
+/// Did reading the body fail on the body-size limit? The limit error sits
+/// somewhere down the source chain (multer wraps the body's error).
+fn hit_length_limit(e: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cur = Some(e);
+    while let Some(err) = cur {
+        if err.to_string().contains("length limit exceeded") {
+            return true;
+        }
+        cur = err.source();
+    }
+    false
+}
+
 async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiError> {
     let limit = s.config.limits.max_body_bytes;
     let mut mp = Multipart::from_request(req, s)
@@ -439,8 +452,12 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
         let field = match mp.next_field().await {
             Ok(Some(f)) => f,
             Ok(None) => break,
-            Err(e) if e.status() == StatusCode::PAYLOAD_TOO_LARGE => {
-                return Err(body_read_error(e.status(), e.body_text(), limit));
+            Err(e) if e.status() == StatusCode::PAYLOAD_TOO_LARGE || hit_length_limit(&e) => {
+                return Err(body_read_error(
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    e.body_text(),
+                    limit,
+                ));
             }
             Err(e) => {
                 return Err(ApiError::bad_request(
@@ -473,8 +490,8 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
             }
         };
         let bytes = field.bytes().await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                body_read_error(e.status(), e.body_text(), limit)
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE || hit_length_limit(&e) {
+                body_read_error(StatusCode::PAYLOAD_TOO_LARGE, e.body_text(), limit)
             } else {
                 ApiError::bad_request(
                     "bad_multipart",

@@ -437,42 +437,86 @@ async fn empty_body_is_400() {
     app.stop().await;
 }
 
+/// Send `head` (request line and headers, `Connection: close` added) and
+/// `body` on a raw connection; returns the status and the problem body.
+/// Raw, because a client still writing a body the server has refused may
+/// see the connection reset before it reads the answer.
+async fn raw_post(app: &TestApp, head: &str, body: &[u8]) -> (u16, String, Value) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let addr = app.base.trim_start_matches("http://");
+    let mut conn = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = format!("{head}\r\nhost: {addr}\r\nconnection: close\r\n\r\n");
+    conn.write_all(req.as_bytes()).await.unwrap();
+    conn.write_all(body).await.unwrap();
+    let mut out = Vec::new();
+    tokio::time::timeout(Duration::from_secs(30), conn.read_to_end(&mut out))
+        .await
+        .unwrap()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out).to_string();
+    let (headers, payload) = text.split_once("\r\n\r\n").unwrap();
+    let status: u16 = headers.split(' ').nth(1).unwrap().parse().unwrap();
+    let ct = headers
+        .lines()
+        .find_map(|l| {
+            l.to_ascii_lowercase()
+                .strip_prefix("content-type: ")
+                .map(str::to_string)
+        })
+        .unwrap_or_default();
+    (
+        status,
+        ct,
+        serde_json::from_str(payload).unwrap_or(Value::Null),
+    )
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn oversized_body_is_413_problem() {
     let app = spawn_app(|c| c.limits.max_body_bytes = 64 * 1024).await;
-    let big = vec![0u8; 200 * 1024];
-    let form = Form::new().part("density", part(big.clone(), "image/png"));
-    let p = problem(post_form(&app, form).await, 413).await;
-    assert_eq!(p["code"], "payload_too_large");
-    assert_eq!(p["field"], "body");
-    assert_eq!(p["limit"], "65536 bytes", "{p}");
-    // Also as JSON (declared length) and chunked (no length).
-    let body = json!({"density_png": "A".repeat(100_000)}).to_string();
-    let r = app
-        .client
-        .post(app.url("/v1/plans"))
-        .header("content-type", "application/json")
-        .body(body.clone())
-        .send()
-        .await
-        .unwrap();
-    problem(r, 413).await;
-    let stream = futures::stream::iter(
-        body.into_bytes()
-            .chunks(8192)
-            .map(|c| Ok::<_, std::io::Error>(c.to_vec()))
-            .collect::<Vec<_>>(),
-    );
-    let r = app
-        .client
-        .post(app.url("/v1/plans"))
-        .header("content-type", "application/json")
-        .body(reqwest::Body::wrap_stream(stream))
-        .send()
-        .await
-        .unwrap();
-    let p = problem(r, 413).await;
-    assert_eq!(p["limit"], "65536 bytes", "{p}");
+    // A declared length over the limit is refused before any body is read.
+    for ct in ["multipart/form-data; boundary=XYZ", "application/json"] {
+        let head = format!(
+            "POST /v1/plans HTTP/1.1\r\ncontent-type: {ct}\r\ncontent-length: {}",
+            200 * 1024
+        );
+        let (status, media, p) = raw_post(&app, &head, b"").await;
+        assert_eq!(
+            (status, media.as_str()),
+            (413, "application/problem+json"),
+            "{p}"
+        );
+        assert_eq!(p["code"], "payload_too_large");
+        assert_eq!(p["field"], "body");
+        assert_eq!(p["limit"], "65536 bytes", "{p}");
+    }
+    // Chunked (no declared length): refused once the limit is passed, by
+    // the JSON reader and by the multipart reader.
+    let json_body = json!({"density_png": "A".repeat(70_000)}).to_string();
+    let mut multipart =
+        b"--XYZ\r\ncontent-disposition: form-data; name=\"density\"\r\n\r\n".to_vec();
+    multipart.extend(vec![b'x'; 70_000]);
+    for (ct, body) in [
+        ("application/json", json_body.into_bytes()),
+        ("multipart/form-data; boundary=XYZ", multipart),
+    ] {
+        // Chunks up to just past the limit; the rest is never needed.
+        let mut chunked = Vec::new();
+        for c in body[..65 * 1024 + 100].chunks(8192) {
+            chunked.extend(format!("{:x}\r\n", c.len()).as_bytes());
+            chunked.extend(c);
+            chunked.extend(b"\r\n");
+        }
+        let head =
+            format!("POST /v1/plans HTTP/1.1\r\ncontent-type: {ct}\r\ntransfer-encoding: chunked");
+        let (status, media, p) = raw_post(&app, &head, &chunked).await;
+        assert_eq!(
+            (status, media.as_str()),
+            (413, "application/problem+json"),
+            "{ct}: {p}"
+        );
+        assert_eq!(p["limit"], "65536 bytes", "{p}");
+    }
     still_up(&app).await;
     app.stop().await;
 }
@@ -631,9 +675,18 @@ async fn deadline_cancels_the_work_and_answers_a_problem() {
     assert_eq!(p["code"], "deadline_exceeded");
     assert!(p["limit"].as_str().unwrap().contains("0.15 s"), "{p}");
     // The cancel flag stops the work: the slot is free long before the
-    // plan could have finished (it takes ~1 s and more uncancelled).
+    // plan could have finished (uncancelled it takes 2–3 s in the test
+    // profile on 2 cores).
+    let answered = Instant::now();
+    assert!(
+        answered - t0 < Duration::from_secs(1),
+        "the answer waited for the work"
+    );
     while app.state.cpu.running() > 0 {
-        assert!(t0.elapsed() < Duration::from_secs(5), "work not cancelled");
+        assert!(
+            answered.elapsed() < Duration::from_millis(1500),
+            "work not cancelled"
+        );
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     app.stop().await;
