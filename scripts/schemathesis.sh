@@ -2,7 +2,7 @@
 # Schemathesis against the committed OpenAPI document and a real server:
 # the debug binary on a free loopback port with a fresh data directory,
 # every check on, bounded in time. Exits non-zero when any check fails.
-#   scripts/schemathesis.sh [MAX_TIME_S]      (default 120)
+#   scripts/schemathesis.sh [MAX_TIME_S]      (default 120; SCHEMATHESIS_SEED, default 1)
 # Schemathesis is pinned in tests/oracle/requirements.txt and installed in
 # the project's venv under target/ by scripts/oracle-venv.sh.
 set -euo pipefail
@@ -37,7 +37,7 @@ done
 mkdir -p target/schemathesis
 status=0
 "$st" --config-file tests/schemathesis.toml run openapi/openapi.json \
-  --url "$base" --checks all --max-time "$max_time" --seed 1 --no-color \
+  --url "$base" --checks all --max-time "$max_time" --seed "${SCHEMATHESIS_SEED:-1}" --no-color \
   --request-timeout 30 \
   --report junit --report-dir target/schemathesis || status=$?
 if [[ $status -ne 0 ]]; then
