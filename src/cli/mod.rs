@@ -14,6 +14,7 @@ mod export;
 mod inspect;
 mod jobs;
 mod maps;
+mod optimize;
 mod plan;
 mod sample;
 mod serve;
@@ -56,6 +57,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Measure SCR against ω (and α, β) on the standard map; store the table.
     Calibrate(calibrate::CalibrateArgs),
+    /// Inverse design: the maps that make a table level or a cube upright.
+    Optimize(optimize::OptimizeArgs),
 }
 
 /// A failure to report: which argument, and what is wrong with it.
@@ -88,6 +91,7 @@ pub fn run() -> ExitCode {
         Command::Jobs(cmd) => jobs::run(cmd),
         Command::Simulate(args) => simulate::run(args),
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Optimize(args) => optimize::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -16,7 +16,8 @@
 //! preferred direction". Then ρ = value_D (dark is dense in the PNG:
 //! gray = 255(1 − ρ)), n = (2 value_R − 1, 2 value_G − 1) in image axes,
 //! ω = value_B — exactly how `maps` decodes a direction PNG, so writing the
-//! maps to 8-bit PNGs changes them by quantisation only.
+//! maps to 8-bit PNGs changes them by quantisation only (a pixel without a
+//! direction gets ω = 1, as its PNG encoding (128, 128, 255) decodes).
 //!
 //! Small density weights mean little thread (ρ is linear in w^D between
 //! the knees), which is what makes eq. 3.10 a stitch-count regulariser.
@@ -261,6 +262,57 @@ impl MapSpace {
         maps_from_channels(&ch, self.fabric)
     }
 
+    /// The pre-clamp sums of one channel at every pixel (row-major, y
+    /// down), for chaining derivatives through the smooth clamp.
+    pub fn raw_channel(&self, channel: Channel, w: &[f64]) -> Result<Vec<f64>, MapSpaceError> {
+        self.check(w)?;
+        Ok(self.raw(channel, w))
+    }
+
+    /// The gradient with respect to one channel's k² weights of a function
+    /// whose gradient with respect to that channel's pixel values is
+    /// `grad_values`: Σ_pixels g · S'(raw) · B_ij (the transpose of
+    /// [`Self::channels`]' linear part, separable like the rendering).
+    pub fn pullback(
+        &self,
+        channel: Channel,
+        w: &[f64],
+        grad_values: &[f64],
+    ) -> Result<Vec<f64>, MapSpaceError> {
+        self.check(w)?;
+        let (wd, hd) = (self.width as usize, self.height as usize);
+        if grad_values.len() != wd * hd {
+            return Err(MapSpaceError::Length {
+                len: grad_values.len(),
+                expected: wd * hd,
+            });
+        }
+        let raw = self.raw(channel, w);
+        let g: Vec<f64> = grad_values
+            .iter()
+            .zip(&raw)
+            .map(|(g, r)| g * soft_clamp_derivative(*r))
+            .collect();
+        let k = self.k;
+        // tmp[j][x] = Σ_y cy_j(y) g(x, y), then out[i][j] = Σ_x cx_i(x) tmp[j][x].
+        let mut tmp = vec![0.0; k * wd];
+        for j in 0..k {
+            for y in 0..hd {
+                let c = self.cy[j * hd + y];
+                for x in 0..wd {
+                    tmp[j * wd + x] += c * g[y * wd + x];
+                }
+            }
+        }
+        let mut out = vec![0.0; k * k];
+        for i in 0..k {
+            for j in 0..k {
+                out[i * k + j] = (0..wd).map(|x| self.cx[i * wd + x] * tmp[j * wd + x]).sum();
+            }
+        }
+        Ok(out)
+    }
+
     /// d value / d weight of one channel pixel: S'(raw)·B_ij(pixel).
     /// Used to check the rendering's derivative; the optimizer chains the
     /// whole stiffness map instead.
@@ -281,6 +333,15 @@ impl MapSpace {
     }
 }
 
+/// Whether a pixel with red and green values r, g has no direction: the
+/// decoder's rule (|n| below [`DirectionMap::ISOTROPIC_BELOW`], n = (2r − 1,
+/// 2g − 1)).
+pub fn pixel_is_isotropic(r: f64, g: f64) -> bool {
+    let (x, y) = (2.0 * r - 1.0, 2.0 * g - 1.0);
+    let m = (x * x + y * y).sqrt();
+    m.is_nan() || m < DirectionMap::ISOTROPIC_BELOW
+}
+
 /// Build the maps from channel values (ρ = D, n = (2R − 1, 2G − 1), ω = B).
 pub fn maps_from_channels(ch: &Channels, fabric: FabricSize) -> Result<DesignMaps, MapSpaceError> {
     let density = DensityMap::from_values(
@@ -295,13 +356,24 @@ pub fn maps_from_channels(ch: &Channels, fabric: FabricSize) -> Result<DesignMap
         .zip(&ch.green)
         .map(|(r, g)| Some([2.0 * r - 1.0, 2.0 * g - 1.0]))
         .collect();
-    let direction = DirectionMap::from_axes(
-        ch.width,
-        ch.height,
-        &axes,
-        ch.blue.iter().map(|v| v.clamp(0.0, 1.0)).collect(),
-        fabric,
-    )?;
+    // A pixel without a direction (|n| below the decoder's threshold) is
+    // written to PNG as (128, 128, 255), which decodes to ω = 1: give it
+    // ω = 1 here too, so the simulated maps and the PNGs agree (its ω only
+    // matters through interpolation with neighbouring directed pixels).
+    let omega = ch
+        .red
+        .iter()
+        .zip(&ch.green)
+        .zip(&ch.blue)
+        .map(|((r, g), b)| {
+            if pixel_is_isotropic(*r, *g) {
+                1.0
+            } else {
+                b.clamp(0.0, 1.0)
+            }
+        })
+        .collect();
+    let direction = DirectionMap::from_axes(ch.width, ch.height, &axes, omega, fabric)?;
     Ok(DesignMaps { density, direction })
 }
 
@@ -406,6 +478,44 @@ mod tests {
             (s.channels(&wp).unwrap().green[p] - s.channels(&wm).unwrap().green[p]) / (2.0 * h);
         let d = s.value_derivative(&w, Channel::Green, i, j, x, y).unwrap();
         assert!((fd - d).abs() < 1e-7 * (1.0 + d.abs()));
+    }
+
+    #[test]
+    fn pullback_is_the_transpose_of_the_rendering() {
+        // d/dw of Σ_pixels g·value by finite differences vs the pullback.
+        let s = space(3, 7);
+        let w: Vec<f64> = (0..s.dim())
+            .map(|i| ((i as f64 * 0.433).fract() - 0.5) * 0.6)
+            .collect();
+        let g: Vec<f64> = (0..49).map(|i| ((i as f64 * 0.71).fract() - 0.3)).collect();
+        let f = |w: &[f64]| -> f64 {
+            let c = s.channels(w).unwrap();
+            c.blue.iter().zip(&g).map(|(a, b)| a * b).sum()
+        };
+        let pb = s.pullback(Channel::Blue, &w, &g).unwrap();
+        for ij in 0..9 {
+            let idx = s.index(Channel::Blue, ij / 3, ij % 3);
+            let h = 1e-6;
+            let mut wp = w.clone();
+            wp[idx] += h;
+            let mut wm = w.clone();
+            wm[idx] -= h;
+            let fd = (f(&wp) - f(&wm)) / (2.0 * h);
+            assert!((fd - pb[ij]).abs() < 1e-7, "{ij}: {fd} vs {}", pb[ij]);
+        }
+    }
+
+    #[test]
+    fn isotropic_pixels_get_omega_one_like_their_png() {
+        let s = space(2, 8);
+        let mut w = vec![0.0; s.dim()];
+        w[s.index(Channel::Blue, 0, 0)] = 0.3;
+        let m = s.render(&w).unwrap();
+        assert!(m.direction.pixel(1, 1).axis.is_none());
+        assert_eq!(m.direction.pixel(1, 1).omega, 1.0);
+        let back =
+            DirectionMap::from_png(&m.direction.to_png(), s.fabric(), &Default::default()).unwrap();
+        assert_eq!(back.pixel(1, 1).omega, 1.0);
     }
 
     #[test]

@@ -4,7 +4,9 @@
 //! The pieces: the map space of DCT weights ([`dct`]), CMA-ES ([`cmaes`],
 //! with pycma's bound transformation in [`bounds`]), projected L-BFGS for
 //! adjoint gradients ([`lbfgs`]) and the loop that drives either over a
-//! [`Problem`] with progress, checkpoints and cancellation ([`optimize`]).
+//! [`Problem`] with progress, checkpoints and cancellation ([`optimize`]),
+//! objectives as data with the table and cube presets ([`objective`]) and
+//! the outputs of a run ([`report`]).
 //! This module does not simulate cloth, plan stitches or read files: it
 //! calls `sim` and the planning pipeline, and the CLI and the job runner
 //! decide where results go.
@@ -14,7 +16,9 @@ pub mod cmaes;
 pub mod dct;
 mod eigen;
 pub mod lbfgs;
+pub mod objective;
 pub mod optimize;
+pub mod report;
 
 pub use bounds::{BoundsError, BoxBounds};
 pub use cmaes::{
@@ -23,7 +27,9 @@ pub use cmaes::{
 };
 pub use dct::{Channel, DesignMaps, MapSpace, MapSpaceError};
 pub use lbfgs::{LbfgsConfig, LbfgsState, LbfgsStop};
+pub use objective::{DesignProblem, DesignScenario, Evaluation, ObjectiveError, Term};
 pub use optimize::{
     Checkpoint, GenerationRecord, Hooks, Method, OptimizeConfig, OptimizeError, OptimizeOutcome,
     Problem, Progress, optimize,
 };
+pub use report::{DesignReport, OutputFile};

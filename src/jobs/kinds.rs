@@ -5,9 +5,12 @@
 //! turns its outputs into artefacts.
 //!
 //! Available: `plan` (a stitch plan above the synchronous limits, with
-//! plan.json, stitches.dst, preview.png and reversed-map.png). Not here:
-//! the computations themselves; `optimize` and `calibrate` join when the
-//! library functions they wrap expose a job-friendly entry point.
+//! plan.json, stitches.dst, preview.png and reversed-map.png) and
+//! `optimize` (inverse design with `design::optimize`: progress every
+//! generation, a checkpoint every generation so a resumed job continues
+//! exactly, and the artefacts of `design::report`). Not here: the
+//! computations themselves; `calibrate` joins when its library function
+//! exposes a job-friendly entry point.
 
 use super::model::{JobError, JobKind, Progress};
 use super::runner::{Artefact, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
@@ -20,7 +23,7 @@ use std::time::Instant;
 
 /// Every kind available in this build, for the service.
 pub fn available() -> Vec<Arc<dyn JobRunner>> {
-    vec![Arc::new(PlanJob)]
+    vec![Arc::new(PlanJob), Arc::new(OptimizeJob)]
 }
 
 /// Largest side of a rendered example map.
@@ -186,6 +189,250 @@ impl JobRunner for PlanJob {
         Ok(RunOutput {
             result: serde_json::json!({"stats": doc.stats, "dst_refused": dst}),
             artefacts,
+        })
+    }
+}
+
+/// Largest CMA-ES population of a job.
+const MAX_JOB_POPULATION: usize = 10_000;
+
+fn default_generations() -> u32 {
+    50
+}
+fn default_seed() -> u64 {
+    1
+}
+
+/// The body of an `optimize` job (besides `kind`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OptimizeRequest {
+    /// A preset name (`table`, `cube`) or an objective object.
+    #[serde(default)]
+    scenario: Option<serde_json::Value>,
+    /// An objective object (the same as an object `scenario`).
+    #[serde(default)]
+    objective: Option<serde_json::Value>,
+    #[serde(default)]
+    method: crate::design::Method,
+    #[serde(default = "default_generations")]
+    generations: u32,
+    #[serde(default)]
+    population: Option<usize>,
+    /// Overrides the scenario's k.
+    #[serde(default)]
+    k: Option<usize>,
+    #[serde(default = "default_seed")]
+    seed: u64,
+}
+
+/// The normalised, stored form of an `optimize` job.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OptimizeStored {
+    scenario: crate::design::DesignScenario,
+    config: crate::design::OptimizeConfig,
+}
+
+/// `optimize`: inverse design of the maps for a scenario.
+pub struct OptimizeJob;
+
+impl OptimizeJob {
+    fn stored(input: &JobInput) -> Result<OptimizeStored, RunFailure> {
+        serde_json::from_value(input.params.clone())
+            .map_err(|e| RunFailure::Failed(format!("stored params: {e}")))
+    }
+}
+
+impl JobRunner for OptimizeJob {
+    fn kind(&self) -> JobKind {
+        JobKind::Optimize
+    }
+
+    fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
+        use crate::design::{DesignScenario, OptimizeConfig, OptimizeError};
+        let req: OptimizeRequest = serde_json::from_value(input.params)
+            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        if !input.files.is_empty() {
+            return Err(JobError::invalid(
+                "files",
+                "an optimize job takes no uploaded files",
+            ));
+        }
+        let obj_err = |e: crate::design::ObjectiveError| {
+            JobError::invalid(format!("scenario.{}", e.field), e.message)
+        };
+        let spec = match (&req.scenario, &req.objective) {
+            (Some(v), None) => v.clone(),
+            (None, Some(v @ serde_json::Value::Object(_))) => v.clone(),
+            (None, Some(_)) => {
+                return Err(JobError::invalid(
+                    "objective",
+                    "expected an objective object",
+                ));
+            }
+            (None, None) => {
+                return Err(JobError::invalid(
+                    "scenario",
+                    "give a preset name (table, cube) or an objective object",
+                ));
+            }
+            (Some(_), Some(_)) => {
+                return Err(JobError::invalid(
+                    "objective",
+                    "give either scenario or objective, not both",
+                ));
+            }
+        };
+        let mut scenario = match &spec {
+            serde_json::Value::String(name) => DesignScenario::preset(name).ok_or_else(|| {
+                JobError::invalid(
+                    "scenario",
+                    format!(
+                        "unknown preset `{name}`; expected one of {} or an objective object",
+                        crate::design::objective::PRESETS.join(", ")
+                    ),
+                )
+            })?,
+            v @ serde_json::Value::Object(_) => {
+                let mut s = DesignScenario::from_value(v.clone()).map_err(obj_err)?;
+                if s.name.is_empty() {
+                    s.name = "custom".into();
+                }
+                s
+            }
+            _ => {
+                return Err(JobError::invalid(
+                    "scenario",
+                    "expected a preset name or an objective object",
+                ));
+            }
+        };
+        if let Some(k) = req.k {
+            scenario.k = k;
+            scenario
+                .validate()
+                .map_err(|e| JobError::invalid(e.field, e.message))?;
+        }
+        if let Some(p) = req.population
+            && !(2..=MAX_JOB_POPULATION).contains(&p)
+        {
+            return Err(JobError::invalid(
+                "population",
+                format!("{p} is outside 2..={MAX_JOB_POPULATION}"),
+            ));
+        }
+        let config = OptimizeConfig {
+            method: req.method,
+            generations: req.generations,
+            population: req.population,
+            seed: req.seed,
+            ..OptimizeConfig::default()
+        };
+        config.validate().map_err(|e| match e {
+            OptimizeError::Generations { .. } => JobError::invalid("generations", e),
+            other => JobError::invalid("params", other),
+        })?;
+        // Builds the map space: every remaining error surfaces now.
+        crate::design::DesignProblem::new(scenario.clone()).map_err(obj_err)?;
+        Ok(JobInput {
+            params: serde_json::to_value(OptimizeStored { scenario, config })
+                .map_err(|e| JobError::invalid("params", e))?,
+            files: Default::default(),
+        })
+    }
+
+    fn planned_generations(&self, input: &JobInput) -> u64 {
+        input.params["config"]["generations"].as_u64().unwrap_or(0)
+    }
+
+    fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
+        use crate::design::{Checkpoint as DesignCheckpoint, DesignProblem, Hooks};
+        let t0 = Instant::now();
+        let stored = Self::stored(input)?;
+        let config = stored.config;
+        let max = config.generations as u64;
+        let problem =
+            DesignProblem::new(stored.scenario).map_err(|e| RunFailure::Failed(e.to_string()))?;
+        let resume = match &ctx.resume {
+            Some(cp) => Some(
+                serde_json::from_slice::<DesignCheckpoint>(&cp.state)
+                    .map_err(|e| RunFailure::Failed(format!("stored checkpoint: {e}")))?,
+            ),
+            None => None,
+        };
+        if let Some(c) = &resume {
+            let last = c.history.last();
+            (ctx.progress)(Progress::new(
+                last.map_or(0, |r| r.generation),
+                max,
+                last.map_or(0, |r| r.evaluations),
+                last.map(|r| r.best),
+                last.map(|r| r.sigma),
+                0,
+            ));
+        } else {
+            (ctx.progress)(Progress::new(0, max, 0, None, None, 0));
+        }
+        let outcome = {
+            let mut on_progress = |p: &crate::design::Progress| {
+                (ctx.progress)(Progress::new(
+                    p.generation,
+                    max,
+                    p.evaluations,
+                    Some(p.best),
+                    Some(p.sigma),
+                    t0.elapsed().as_millis() as u64,
+                ));
+            };
+            let mut on_checkpoint = |c: &DesignCheckpoint| {
+                if let Ok(state) = serde_json::to_vec(c) {
+                    (ctx.checkpoint)(super::runner::Checkpoint {
+                        generation: c.history.last().map_or(0, |r| r.generation),
+                        state,
+                    });
+                }
+            };
+            let mut hooks = Hooks {
+                progress: Some(&mut on_progress),
+                checkpoint: Some(&mut on_checkpoint),
+            };
+            crate::design::optimize(&config, &problem, &mut hooks, ctx.cancel, resume)
+                .map_err(|e| RunFailure::Failed(e.to_string()))?
+        };
+        if outcome.history.is_empty() {
+            return Err(if outcome.cancelled {
+                RunFailure::Stopped
+            } else {
+                RunFailure::Failed(format!(
+                    "the optimizer stopped before a first generation ({})",
+                    outcome.stop.as_deref().unwrap_or("no reason given")
+                ))
+            });
+        }
+        if !outcome.best_value.is_finite() {
+            return Err(RunFailure::Failed(
+                "no candidate maps simulated to an equilibrium".into(),
+            ));
+        }
+        // A stopped run answers quickly with the best maps and its history;
+        // a finished one also re-simulates, renders and plans them.
+        let full = !ctx.cancel.load(std::sync::atomic::Ordering::Relaxed);
+        let report = crate::design::report::build(&problem, &config, &outcome, full)
+            .map_err(RunFailure::Failed)?;
+        let mut result = report.result;
+        result["run"]["elapsed_ms"] = serde_json::json!(t0.elapsed().as_millis() as u64);
+        Ok(RunOutput {
+            result,
+            artefacts: report
+                .files
+                .into_iter()
+                .map(|f| Artefact {
+                    name: f.name,
+                    content_type: f.content_type.into(),
+                    bytes: f.bytes,
+                })
+                .collect(),
         })
     }
 }

@@ -1,0 +1,193 @@
+//! `anistitch optimize …` from the real binary: a small table design that
+//! levels the table substantially, every output file present and parsed
+//! (PNGs decoded, JSON read, the DST through our reader, the after-tilt
+//! re-simulated from the written PNGs), resume from checkpoint.json, and
+//! bad arguments (exit 2 naming the argument).
+
+use crate::support::*;
+use std::path::Path;
+
+/// The table preset on a coarser lattice and a smaller plan, so a run
+/// takes seconds in the dev profile.
+fn small_table(dir: &Path) -> String {
+    let mut s = anistitch::design::DesignScenario::table().to_json();
+    s["lattice"] = 16.into();
+    s["k"] = 3.into();
+    s["map_px"] = 32.into();
+    s["plan"]["points"] = 600.into();
+    s["name"] = "small-table".into();
+    let path = dir.join("small-table.json");
+    std::fs::write(&path, serde_json::to_vec_pretty(&s).unwrap()).unwrap();
+    path.display().to_string()
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{path:?}: {e}")))
+        .unwrap_or_else(|e| panic!("{path:?}: {e}"))
+}
+
+#[test]
+fn table_cmaes_levels_the_table_and_writes_every_output() {
+    let dir = scratch();
+    let scen = small_table(dir.path());
+    let out = cli_ok(
+        dir.path(),
+        &[
+            "optimize",
+            "--scenario",
+            &scen,
+            "--generations",
+            "14",
+            "--seed",
+            "2",
+            "--out",
+            "run",
+        ],
+    );
+    assert!(out.contains("tilt"), "{out}");
+    let run = dir.path().join("run");
+    let r = read_json(&run.join("result.json"));
+    let before = r["before"]["tilt_deg"].as_f64().unwrap();
+    let after = r["after"]["tilt_deg"].as_f64().unwrap();
+    assert!(before > 3.0, "uniform cloth tilts the table: {before}");
+    assert!(after < 0.35 * before, "tilt {before}° → {after}°");
+    let (tb, ta) = (
+        r["before"]["target"].as_f64().unwrap(),
+        r["after"]["target"].as_f64().unwrap(),
+    );
+    assert!(ta < 0.2 * tb, "E_target {tb} → {ta}");
+    assert_eq!(r["run"]["generations"], 14);
+    assert_eq!(r["weights"]["density"].as_array().unwrap().len(), 9);
+    // The written maps decode, and simulate to the reported after-tilt.
+    let fabric = anistitch::FabricSize::default();
+    let lim = anistitch::DecodeLimits::default();
+    let d = anistitch::DensityMap::from_png(
+        &std::fs::read(run.join("density.png")).unwrap(),
+        fabric,
+        &lim,
+    )
+    .unwrap();
+    let n = anistitch::DirectionMap::from_png(
+        &std::fs::read(run.join("direction.png")).unwrap(),
+        fabric,
+        &lim,
+    )
+    .unwrap();
+    let scenario =
+        anistitch::design::DesignScenario::load(&std::fs::read_to_string(&scen).unwrap()).unwrap();
+    let p = anistitch::design::DesignProblem::new(scenario).unwrap();
+    let re = p.simulate_maps(&d, &n).unwrap().body.unwrap().tilt_deg;
+    assert!((re - after).abs() < 1e-9, "{re} vs {after}");
+    // History: one record per generation, best never increasing.
+    let h = read_json(&run.join("history.json"));
+    let h = h.as_array().unwrap();
+    assert_eq!(h.len(), 14);
+    for pair in h.windows(2) {
+        assert!(pair[1]["best"].as_f64().unwrap() <= pair[0]["best"].as_f64().unwrap());
+    }
+    for png in ["convergence.png", "render-before.png", "render-after.png"] {
+        let img = image::open(run.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(img.width() >= 400, "{png}");
+    }
+    let plan = anistitch::PlanDocument::from_json(&std::fs::read(run.join("plan.json")).unwrap())
+        .expect("plan.json parses");
+    assert!(!plan.stitches.is_empty());
+    let dst = anistitch::export::dst::read(&std::fs::read(run.join("stitches.dst")).unwrap())
+        .expect("stitches.dst reads");
+    assert!(dst.records.len() > 100, "{} records", dst.records.len());
+    let ck = read_json(&run.join("checkpoint.json"));
+    assert_eq!(ck["method"], "cmaes");
+}
+
+#[test]
+fn resume_continues_to_the_same_result() {
+    let dir = scratch();
+    let scen = small_table(dir.path());
+    let args = |gens: &str, out: &str| {
+        vec![
+            "optimize".to_string(),
+            "--scenario".into(),
+            scen.clone(),
+            "--generations".into(),
+            gens.into(),
+            "--population".into(),
+            "6".into(),
+            "--out".into(),
+            out.into(),
+        ]
+    };
+    let a: Vec<String> = args("6", "full");
+    cli_ok(
+        dir.path(),
+        &a.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    let b: Vec<String> = args("3", "part");
+    cli_ok(
+        dir.path(),
+        &b.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    let mut c: Vec<String> = args("6", "part");
+    c.extend(["--resume".to_string(), "part".to_string()]);
+    cli_ok(
+        dir.path(),
+        &c.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    let full = read_json(&dir.path().join("full/result.json"));
+    let part = read_json(&dir.path().join("part/result.json"));
+    assert_eq!(full["weights"], part["weights"]);
+    assert_eq!(
+        read_json(&dir.path().join("full/history.json")),
+        read_json(&dir.path().join("part/history.json"))
+    );
+}
+
+#[test]
+fn bad_arguments_exit_2_naming_the_argument() {
+    let dir = scratch();
+    let base = |extra: &[&str]| {
+        let mut v = vec!["optimize", "--out", "o"];
+        v.extend_from_slice(extra);
+        v
+    };
+    cli_err(dir.path(), &base(&["--scenario", "chair"]), "--scenario");
+    cli_err(
+        dir.path(),
+        &base(&["--scenario", "table", "--generations", "0"]),
+        "--generations",
+    );
+    for k in ["0", "50"] {
+        let e = cli_err(dir.path(), &base(&["--scenario", "table", "--k", k]), "--k");
+        assert!(e.contains(k), "{e}");
+    }
+    cli_err(
+        dir.path(),
+        &base(&["--scenario", "table", "--population", "1"]),
+        "--population",
+    );
+    cli_err(
+        dir.path(),
+        &base(&["--scenario", "table", "--method", "newton"]),
+        "--method",
+    );
+    let mut s = anistitch::design::DesignScenario::table().to_json();
+    s["terms"][0] = serde_json::json!({"term": "wobble", "weight": 1});
+    std::fs::write(dir.path().join("bad.json"), s.to_string()).unwrap();
+    let e = cli_err(dir.path(), &base(&["--scenario", "bad.json"]), "--scenario");
+    assert!(e.contains("terms[0]") && e.contains("wobble"), "{e}");
+    s["terms"][0] = serde_json::json!({"term": "table_level", "weight": -2});
+    std::fs::write(dir.path().join("neg.json"), s.to_string()).unwrap();
+    let e = cli_err(dir.path(), &base(&["--scenario", "neg.json"]), "--scenario");
+    assert!(e.contains("terms[0].weight"), "{e}");
+    std::fs::write(dir.path().join("junk.json"), "{not json").unwrap();
+    cli_err(
+        dir.path(),
+        &base(&["--scenario", "junk.json"]),
+        "--scenario",
+    );
+    cli_err(
+        dir.path(),
+        &base(&["--scenario", "table", "--resume", "nowhere"]),
+        "--resume",
+    );
+    assert!(!dir.path().join("o/result.json").exists());
+}

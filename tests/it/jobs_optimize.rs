@@ -1,0 +1,241 @@
+//! The real `optimize` job kind over HTTP: a small table design submitted
+//! to /v1/jobs runs to `succeeded` with real progress counters, its result
+//! has before/after figures and weights, and its artefacts download; a
+//! running optimization canceled through the API is `canceled` within 2 s
+//! with its best result so far kept; bad optimize requests are 400/422
+//! problems before anything is enqueued.
+
+use crate::api_support::{TestApp, problem, spawn_app};
+use crate::jobs_support::fast_config;
+use serde_json::{Value, json};
+use std::time::{Duration, Instant};
+
+/// A table design small enough for a test: 12 × 12 lattice, k = 2.
+fn small_table() -> Value {
+    let mut s = anistitch::design::DesignScenario::table().to_json();
+    s["lattice"] = 12.into();
+    s["k"] = 2.into();
+    s["map_px"] = 16.into();
+    s["plan"]["points"] = 400.into();
+    s
+}
+
+async fn post(app: &TestApp, body: Value) -> reqwest::Response {
+    app.client
+        .post(app.url("/v1/jobs"))
+        .json(&body)
+        .send()
+        .await
+        .unwrap()
+}
+
+async fn job(app: &TestApp, id: &str) -> Value {
+    let r = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    r.json().await.unwrap()
+}
+
+async fn wait(app: &TestApp, id: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let j = job(app, id).await;
+        if pred(&j) {
+            return j;
+        }
+        assert!(t0.elapsed() < timeout, "timed out: {j:#}");
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+}
+
+fn terminal(j: &Value) -> bool {
+    matches!(
+        j["status"].as_str(),
+        Some("succeeded" | "failed" | "canceled")
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn optimize_job_succeeds_with_figures_and_artefacts() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let res = post(
+        &app,
+        json!({"kind": "optimize", "scenario": small_table(), "generations": 6, "population": 6, "seed": 2}),
+    )
+    .await;
+    assert_eq!(res.status(), 202, "{}", res.text().await.unwrap());
+    let job0: Value = res.json().await.unwrap();
+    let id = job0["id"].as_str().unwrap().to_string();
+    assert_eq!(job0["kind"], "optimize");
+    let done = wait(&app, &id, Duration::from_secs(60), terminal).await;
+    assert_eq!(done["status"], "succeeded", "{done:#}");
+    let p = &done["progress"];
+    assert_eq!(p["generation"], 6);
+    assert_eq!(p["max_generations"], 6);
+    assert_eq!(p["evaluations"], 36);
+    assert!(p["best_loss"].as_f64().unwrap() > 0.0);
+    assert!(p["sigma"].as_f64().unwrap() > 0.0);
+    let r: Value = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let s = &r["summary"];
+    let (before, after) = (
+        s["before"]["objective"].as_f64().unwrap(),
+        s["after"]["objective"].as_f64().unwrap(),
+    );
+    assert!(after < before, "objective {before} → {after}");
+    assert!(s["before"]["tilt_deg"].as_f64().unwrap() > 2.0, "{s:#}");
+    assert_eq!(s["weights"]["density"].as_array().unwrap().len(), 4);
+    let names: Vec<&str> = r["artefacts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["name"].as_str().unwrap())
+        .collect();
+    for want in [
+        "density.png",
+        "direction.png",
+        "convergence.png",
+        "history.json",
+        "render-before.png",
+        "render-after.png",
+        "plan.json",
+        "stitches.dst",
+    ] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+    let href = format!("/v1/jobs/{id}/result/density.png");
+    let png = app.client.get(app.url(&href)).send().await.unwrap();
+    assert_eq!(png.status(), 200);
+    let bytes = png.bytes().await.unwrap();
+    let d = anistitch::DensityMap::from_png(
+        &bytes,
+        anistitch::FabricSize::default(),
+        &anistitch::DecodeLimits::default(),
+    )
+    .unwrap();
+    assert_eq!(d.width(), 16);
+    let dst = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result/stitches.dst")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    anistitch::export::dst::read(&dst).expect("a readable DST");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_stops_a_running_optimization_within_2s_keeping_the_best() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let res = post(
+        &app,
+        json!({"kind": "optimize", "scenario": small_table(), "generations": 5000, "population": 6}),
+    )
+    .await;
+    assert_eq!(res.status(), 202);
+    let id = res.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    wait(&app, &id, Duration::from_secs(60), |j| {
+        j["progress"]["generation"].as_u64().unwrap_or(0) >= 2
+    })
+    .await;
+    let t0 = Instant::now();
+    let r = app
+        .client
+        .post(app.url(&format!("/v1/jobs/{id}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    assert!(r.status().is_success(), "{}", r.status());
+    let done = wait(&app, &id, Duration::from_secs(10), terminal).await;
+    let took = t0.elapsed();
+    assert_eq!(done["status"], "canceled", "{done:#}");
+    assert!(took <= Duration::from_secs(2), "canceled after {took:?}");
+    let r: Value = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(r["summary"]["run"]["cancelled"], true, "{r:#}");
+    assert!(
+        r["summary"]["run"]["best_objective"]
+            .as_f64()
+            .unwrap()
+            .is_finite()
+    );
+    let png = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result/density.png")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(png.status(), 200);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_optimize_requests_are_problems() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let mut bad_term = small_table();
+    bad_term["terms"][0] = json!({"term": "wobble", "weight": 1});
+    for (body, field) in [
+        (json!({"kind": "optimize", "scenario": "chair"}), "scenario"),
+        (
+            json!({"kind": "optimize", "scenario": "table", "generations": 0}),
+            "generations",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "k": 50}),
+            "k",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "population": 1}),
+            "population",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "colour": 1}),
+            "colour",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": bad_term}),
+            "terms[0]",
+        ),
+    ] {
+        let res = post(&app, body.clone()).await;
+        let status = res.status().as_u16();
+        assert!(status == 400 || status == 422, "{body}: {status}");
+        let p = problem(res, status).await;
+        assert!(p.to_string().contains(field), "{body}: {p}");
+    }
+    let list: Value = app
+        .client
+        .get(app.url("/v1/jobs"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(list["jobs"].as_array().map_or(0, |a| a.len()), 0, "{list}");
+    app.stop().await;
+}
