@@ -376,11 +376,25 @@ impl DesignScenario {
     }
 
     /// The thesis' cube near the edge kept upright (angle from vertical in
-    /// degrees², plus eq. 3.13 on its top face), light regularisers.
+    /// degrees²), light regularisers, and thread 30× stiffer than the
+    /// default (`cloth.k_map` = 12000 N/m against k_b = 100 N/m).
+    ///
+    /// Why the stiffer thread: the cube stands 6 cm from the pinned edge,
+    /// which holds its near side up; it levels only when the cloth beyond
+    /// it pulls the far side up as hard, which needs a strong contrast
+    /// between a soft strip at the edge and the rest. With the default
+    /// range (k from 100 to 900 N/m, contrast 9) no map we found does it:
+    /// adjoint L-BFGS stalled at 7.8°, hand-made step maps stay above 10°.
+    /// With k_map = 12000 a hand-made step (ρ = 0 left of x = 0.1 m, 1
+    /// beyond) gives 1.3°, and the optimizer goes below 0.1°.
     pub fn cube() -> DesignScenario {
         DesignScenario {
             name: "cube".into(),
             scenario: BodyJson::Cube(CubeJson::default()),
+            cloth: ClothJson {
+                k_map: 12_000.0,
+                ..ClothJson::default()
+            },
             terms: vec![
                 Term::Upright {
                     weight: 1.0,

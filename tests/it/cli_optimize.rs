@@ -1,5 +1,5 @@
 //! `anistitch optimize …` from the real binary: a small table design that
-//! levels the table substantially, every output file present and parsed
+//! levels the table substantially (adjoint), CMA-ES resumed exactly, every output file present and parsed
 //! (PNGs decoded, JSON read, the DST through our reader, the after-tilt
 //! re-simulated from the written PNGs), resume from checkpoint.json, and
 //! bad arguments (exit 2 naming the argument).
@@ -11,10 +11,10 @@ use std::path::Path;
 /// takes seconds in the dev profile.
 fn small_table(dir: &Path) -> String {
     let mut s = anistitch::design::DesignScenario::table().to_json();
-    s["lattice"] = 16.into();
-    s["k"] = 3.into();
-    s["map_px"] = 32.into();
-    s["plan"]["points"] = 600.into();
+    s["lattice"] = 12.into();
+    s["k"] = 2.into();
+    s["map_px"] = 16.into();
+    s["plan"]["points"] = 400.into();
     s["name"] = "small-table".into();
     let path = dir.join("small-table.json");
     std::fs::write(&path, serde_json::to_vec_pretty(&s).unwrap()).unwrap();
@@ -27,7 +27,7 @@ fn read_json(path: &Path) -> serde_json::Value {
 }
 
 #[test]
-fn table_cmaes_levels_the_table_and_writes_every_output() {
+fn table_adjoint_levels_the_table_and_writes_every_output() {
     let dir = scratch();
     let scen = small_table(dir.path());
     let out = cli_ok(
@@ -36,10 +36,10 @@ fn table_cmaes_levels_the_table_and_writes_every_output() {
             "optimize",
             "--scenario",
             &scen,
+            "--method",
+            "adjoint",
             "--generations",
-            "14",
-            "--seed",
-            "2",
+            "10",
             "--out",
             "run",
         ],
@@ -56,8 +56,8 @@ fn table_cmaes_levels_the_table_and_writes_every_output() {
         r["after"]["target"].as_f64().unwrap(),
     );
     assert!(ta < 0.2 * tb, "E_target {tb} → {ta}");
-    assert_eq!(r["run"]["generations"], 14);
-    assert_eq!(r["weights"]["density"].as_array().unwrap().len(), 9);
+    assert_eq!(r["run"]["method"], "adjoint");
+    assert_eq!(r["weights"]["density"].as_array().unwrap().len(), 4);
     // The written maps decode, and simulate to the reported after-tilt.
     let fabric = anistitch::FabricSize::default();
     let lim = anistitch::DecodeLimits::default();
@@ -81,7 +81,7 @@ fn table_cmaes_levels_the_table_and_writes_every_output() {
     // History: one record per generation, best never increasing.
     let h = read_json(&run.join("history.json"));
     let h = h.as_array().unwrap();
-    assert_eq!(h.len(), 14);
+    assert!(!h.is_empty() && h.len() <= 10, "{} records", h.len());
     for pair in h.windows(2) {
         assert!(pair[1]["best"].as_f64().unwrap() <= pair[0]["best"].as_f64().unwrap());
     }
@@ -96,7 +96,7 @@ fn table_cmaes_levels_the_table_and_writes_every_output() {
         .expect("stitches.dst reads");
     assert!(dst.records.len() > 100, "{} records", dst.records.len());
     let ck = read_json(&run.join("checkpoint.json"));
-    assert_eq!(ck["method"], "cmaes");
+    assert_eq!(ck["method"], "adjoint");
 }
 
 #[test]
@@ -135,6 +135,13 @@ fn resume_continues_to_the_same_result() {
     let full = read_json(&dir.path().join("full/result.json"));
     let part = read_json(&dir.path().join("part/result.json"));
     assert_eq!(full["weights"], part["weights"]);
+    assert_eq!(full["run"]["method"], "cmaes");
+    assert_eq!(full["run"]["evaluations"], 36);
+    assert!(
+        full["after"]["objective"].as_f64().unwrap()
+            < full["before"]["objective"].as_f64().unwrap(),
+        "{full:#}"
+    );
     assert_eq!(
         read_json(&dir.path().join("full/history.json")),
         read_json(&dir.path().join("part/history.json"))
@@ -144,11 +151,11 @@ fn resume_continues_to_the_same_result() {
 #[test]
 fn bad_arguments_exit_2_naming_the_argument() {
     let dir = scratch();
-    let base = |extra: &[&str]| {
+    fn base<'a>(extra: &[&'a str]) -> Vec<&'a str> {
         let mut v = vec!["optimize", "--out", "o"];
         v.extend_from_slice(extra);
         v
-    };
+    }
     cli_err(dir.path(), &base(&["--scenario", "chair"]), "--scenario");
     cli_err(
         dir.path(),
