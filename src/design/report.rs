@@ -59,6 +59,9 @@ impl From<&Evaluation> for Figures {
     }
 }
 
+/// Rounding margin of the DST grid (0.1 mm units, both ends): 0.1·√2 mm.
+const GRID_MARGIN_MM: f64 = 0.15;
+
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSansMono.ttf");
 
 fn register_font() {
@@ -267,13 +270,20 @@ pub fn build(
         result["target_reduction"] = serde_json::json!(before.target / after.target.max(1e-300));
     }
     // The stitch plan of the best maps (as written).
+    // The machine file rounds every needle position to its 0.1 mm grid,
+    // which can shorten or lengthen a stitch by up to 0.1·√2 mm: plan
+    // inside the limits by that margin so the DST still meets them.
+    let machine = problem.scenario.plan.limits;
     let mut params = problem.scenario.plan.clone();
     params.fabric_mm = fabric;
+    params.limits.min_stitch_mm = machine.min_stitch_mm + GRID_MARGIN_MM;
+    params.limits.max_stitch_mm =
+        (machine.max_stitch_mm - GRID_MARGIN_MM).max(params.limits.min_stitch_mm + GRID_MARGIN_MM);
     match plan(&d, Some(&n), &params, &AtomicBool::new(false)) {
         Ok(doc) => {
             result["plan"] = serde_json::to_value(&doc.stats).unwrap_or_default();
             let export_cfg = ExportConfig {
-                limits: params.limits,
+                limits: machine,
                 ..ExportConfig::default()
             };
             match export(&doc.needle_events, Format::Dst, &export_cfg) {

@@ -112,7 +112,11 @@ async fn optimize_job_succeeds_with_figures_and_artefacts() {
         "plan.json",
         "stitches.dst",
     ] {
-        assert!(names.contains(&want), "{want} missing from {names:?}");
+        assert!(
+            names.contains(&want),
+            "{want} missing from {names:?}: {}",
+            s["dst_refused"]
+        );
     }
     let href = format!("/v1/jobs/{id}/result/density.png");
     let png = app.client.get(app.url(&href)).send().await.unwrap();
