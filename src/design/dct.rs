@@ -487,13 +487,13 @@ mod tests {
         let w: Vec<f64> = (0..s.dim())
             .map(|i| ((i as f64 * 0.433).fract() - 0.5) * 0.6)
             .collect();
-        let g: Vec<f64> = (0..49).map(|i| ((i as f64 * 0.71).fract() - 0.3)).collect();
+        let g: Vec<f64> = (0..49).map(|i| (i as f64 * 0.71).fract() - 0.3).collect();
         let f = |w: &[f64]| -> f64 {
             let c = s.channels(w).unwrap();
             c.blue.iter().zip(&g).map(|(a, b)| a * b).sum()
         };
         let pb = s.pullback(Channel::Blue, &w, &g).unwrap();
-        for ij in 0..9 {
+        for (ij, want) in pb.iter().enumerate() {
             let idx = s.index(Channel::Blue, ij / 3, ij % 3);
             let h = 1e-6;
             let mut wp = w.clone();
@@ -501,7 +501,7 @@ mod tests {
             let mut wm = w.clone();
             wm[idx] -= h;
             let fd = (f(&wp) - f(&wm)) / (2.0 * h);
-            assert!((fd - pb[ij]).abs() < 1e-7, "{ij}: {fd} vs {}", pb[ij]);
+            assert!((fd - want).abs() < 1e-7, "{ij}: {fd} vs {want}");
         }
     }
 

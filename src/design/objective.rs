@@ -35,6 +35,10 @@
 //!
 //! This module does not optimize, write files or plan stitches.
 
+// Index loops over 3-vectors, pose DoFs and Jacobian rows mirror the
+// formulas they implement; iterator rewrites obscure them.
+#![allow(clippy::needless_range_loop)]
+
 use super::dct::{Channel, DesignMaps, MapSpace, pixel_is_isotropic};
 use super::optimize::Problem;
 use crate::maps::{DirectionMap, FabricSize};
@@ -1537,7 +1541,7 @@ mod tests {
         assert!((f - p.value(&w)).abs() <= 1e-9 * f.abs());
         for dir_seed in [0.0, 5.0] {
             let d: Vec<f64> = (0..w.len())
-                .map(|i| (((i as f64 + dir_seed) * 0.754_877).fract() - 0.5))
+                .map(|i| ((i as f64 + dir_seed) * 0.754_877).fract() - 0.5)
                 .collect();
             let h = 1e-5;
             let at = |t: f64| {
