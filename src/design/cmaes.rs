@@ -366,6 +366,7 @@ impl StopReason {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Best {
     pub x: Vec<f64>,
+    #[serde(deserialize_with = "objective_values::one")]
     pub f: f64,
     /// 1-based index of the evaluation (over all runs).
     pub evaluation: u64,
@@ -406,15 +407,37 @@ pub struct CmaState {
     /// Best of the current run (stagnation is judged per run).
     pub run_best: Option<Best>,
     /// Sorted f of the last generation.
+    #[serde(deserialize_with = "objective_values::vec")]
     pub last_fitness: Vec<f64>,
     /// Best f of recent generations, newest last (10 + ⌈30n/λ⌉ kept).
+    #[serde(deserialize_with = "objective_values::vec")]
     pub fit_hist: Vec<f64>,
     /// Best and median f per generation of this run, newest last.
+    #[serde(deserialize_with = "objective_values::vec")]
     pub hist_best: Vec<f64>,
+    #[serde(deserialize_with = "objective_values::vec")]
     pub hist_median: Vec<f64>,
     pub flat_iterations: u32,
     /// Set when the current run stopped; IPOP may restart it.
     pub stop: Option<StopReason>,
+}
+
+/// Objective values in checkpoints: JSON has no infinity, so serde_json
+/// writes a failed evaluation's +∞ as null; read null back as +∞ (a
+/// failed evaluation), or a checkpoint with one failure would not resume.
+pub mod objective_values {
+    use serde::{Deserialize, Deserializer};
+
+    pub fn one<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
+
+    pub fn vec<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Ok(Vec::<Option<f64>>::deserialize(d)?
+            .into_iter()
+            .map(|v| v.unwrap_or(f64::INFINITY))
+            .collect())
+    }
 }
 
 /// Longest per-generation history kept for the stagnation criterion.

@@ -153,7 +153,9 @@ pub struct Progress {
 pub struct GenerationRecord {
     pub generation: u64,
     pub evaluations: u64,
+    #[serde(deserialize_with = "super::cmaes::objective_values::one")]
     pub best: f64,
+    #[serde(deserialize_with = "super::cmaes::objective_values::one")]
     pub median: f64,
     pub sigma: f64,
 }
@@ -549,6 +551,77 @@ mod tests {
         let out = optimize(&cfg, &p, &mut hooks, &cancel, None).unwrap();
         assert!(out.cancelled);
         assert_eq!(out.history.len(), 3);
+    }
+
+    /// Fails (+∞) on half the space, like a simulation without equilibrium.
+    struct HalfFailing;
+    impl Problem for HalfFailing {
+        fn dim(&self) -> usize {
+            4
+        }
+        fn initial(&self) -> Vec<f64> {
+            vec![0.0; 4]
+        }
+        fn value(&self, w: &[f64]) -> f64 {
+            if w[0] > 0.0 {
+                f64::INFINITY
+            } else {
+                w.iter().map(|v| (v + 0.2).powi(2)).sum()
+            }
+        }
+        fn value_and_gradient(&self, _w: &[f64]) -> Option<(f64, Vec<f64>)> {
+            None
+        }
+    }
+
+    #[test]
+    fn checkpoints_with_failed_evaluations_resume_exactly() {
+        let cfg = OptimizeConfig {
+            generations: 12,
+            ..OptimizeConfig::default()
+        };
+        let mut saved = None;
+        let full = {
+            let mut ck = |c: &Checkpoint| {
+                if c.history.len() == 4 {
+                    saved = Some(serde_json::to_string(c).unwrap());
+                }
+            };
+            let mut hooks = Hooks {
+                progress: None,
+                checkpoint: Some(&mut ck),
+            };
+            optimize(
+                &cfg,
+                &HalfFailing,
+                &mut hooks,
+                &AtomicBool::new(false),
+                None,
+            )
+            .unwrap()
+        };
+        let text = saved.unwrap();
+        // JSON has no infinity: the failures are stored as null.
+        assert!(text.contains("null"), "no failed evaluation recorded");
+        let resume: Checkpoint = serde_json::from_str(&text).unwrap();
+        assert!(
+            resume
+                .cma
+                .as_ref()
+                .unwrap()
+                .last_fitness
+                .contains(&f64::INFINITY)
+        );
+        let resumed = optimize(
+            &cfg,
+            &HalfFailing,
+            &mut Hooks::none(),
+            &AtomicBool::new(false),
+            Some(resume),
+        )
+        .unwrap();
+        assert_eq!(resumed.best_weights, full.best_weights);
+        assert_eq!(resumed.history, full.history);
     }
 
     #[test]

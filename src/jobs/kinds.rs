@@ -8,9 +8,9 @@
 //! plan.json, stitches.dst, preview.png and reversed-map.png) and
 //! `optimize` (inverse design with `design::optimize`: progress every
 //! generation, a checkpoint every generation so a resumed job continues
-//! exactly, and the artefacts of `design::report`). Not here: the
-//! computations themselves; `calibrate` joins when its library function
-//! exposes a job-friendly entry point.
+//! exactly, and the artefacts of `design::report`) and `calibrate`
+//! (`pipeline::calibrate`: the SCR table as calibration.json). Not here:
+//! the computations themselves.
 
 use super::model::{JobError, JobKind, Progress};
 use super::runner::{Artefact, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
@@ -23,7 +23,11 @@ use std::time::Instant;
 
 /// Every kind available in this build, for the service.
 pub fn available() -> Vec<Arc<dyn JobRunner>> {
-    vec![Arc::new(PlanJob), Arc::new(OptimizeJob)]
+    vec![
+        Arc::new(PlanJob),
+        Arc::new(OptimizeJob),
+        Arc::new(CalibrateJob),
+    ]
 }
 
 /// Largest side of a rendered example map.
@@ -433,6 +437,159 @@ impl JobRunner for OptimizeJob {
                     bytes: f.bytes,
                 })
                 .collect(),
+        })
+    }
+}
+
+fn default_cal_points() -> usize {
+    3000
+}
+fn default_cal_sampling() -> crate::pipeline::SamplingMethod {
+    crate::pipeline::CalibrationConfig::default().sampling
+}
+fn default_cal_omegas() -> Vec<f64> {
+    crate::pipeline::CalibrationConfig::default().omegas
+}
+fn default_cal_alpha_beta() -> Vec<(f64, f64)> {
+    crate::pipeline::CalibrationConfig::default().alpha_beta
+}
+
+/// The body of a `calibrate` job (besides `kind`), normalised as stored.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CalibrateRequest {
+    #[serde(default = "default_cal_points")]
+    points: usize,
+    #[serde(default = "default_cal_sampling")]
+    sampling: crate::pipeline::SamplingMethod,
+    #[serde(default)]
+    planner: crate::planning::Planner,
+    #[serde(default = "default_seed")]
+    seed: u64,
+    #[serde(default = "default_cal_alpha_beta")]
+    alpha_beta: Vec<(f64, f64)>,
+    #[serde(default = "default_cal_omegas")]
+    omegas: Vec<f64>,
+}
+
+/// Largest number of (α, β) pairs or ω values of a calibration job.
+const MAX_CAL_VALUES: usize = 64;
+
+impl CalibrateRequest {
+    fn config(&self) -> crate::pipeline::CalibrationConfig {
+        crate::pipeline::CalibrationConfig {
+            points: self.points,
+            sampling: self.sampling,
+            planner: self.planner,
+            seed: self.seed,
+            alpha_beta: self.alpha_beta.clone(),
+            omegas: self.omegas.clone(),
+        }
+    }
+}
+
+/// `calibrate`: the SCR calibration table (`pipeline::calibrate`).
+pub struct CalibrateJob;
+
+impl JobRunner for CalibrateJob {
+    fn kind(&self) -> JobKind {
+        JobKind::Calibrate
+    }
+
+    fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
+        let req: CalibrateRequest = serde_json::from_value(input.params)
+            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        if !input.files.is_empty() {
+            return Err(JobError::invalid(
+                "files",
+                "a calibrate job takes no uploaded files",
+            ));
+        }
+        for (field, n) in [
+            ("alpha_beta", req.alpha_beta.len()),
+            ("omegas", req.omegas.len()),
+        ] {
+            if n == 0 || n > MAX_CAL_VALUES {
+                return Err(JobError::invalid(
+                    field,
+                    format!("{n} values; give 1..={MAX_CAL_VALUES}"),
+                ));
+            }
+        }
+        if let Some(w) = req
+            .omegas
+            .iter()
+            .find(|w| !(w.is_finite() && (0.0..=1.0).contains(*w)))
+        {
+            return Err(JobError::invalid(
+                "omegas",
+                format!("{w} is outside [0, 1]"),
+            ));
+        }
+        for &(alpha, beta) in &req.alpha_beta {
+            PlanParams {
+                alpha,
+                beta,
+                ..PlanParams::default()
+            }
+            .validate()
+            .map_err(|e| match e {
+                PlanError::Invalid { field, message } => {
+                    JobError::invalid(format!("alpha_beta.{field}"), message)
+                }
+                other => JobError::invalid("alpha_beta", other),
+            })?;
+        }
+        PlanParams {
+            points: req.points,
+            sampling: req.sampling,
+            planner: req.planner,
+            seed: req.seed,
+            ..PlanParams::default()
+        }
+        .validate()
+        .map_err(|e| match e {
+            PlanError::Invalid { field, message } => JobError::invalid(field, message),
+            other => JobError::invalid("params", other),
+        })?;
+        Ok(JobInput {
+            params: serde_json::to_value(&req).map_err(|e| JobError::invalid("params", e))?,
+            files: Default::default(),
+        })
+    }
+
+    fn planned_generations(&self, _input: &JobInput) -> u64 {
+        1
+    }
+
+    fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
+        let t0 = Instant::now();
+        let req: CalibrateRequest = serde_json::from_value(input.params.clone())
+            .map_err(|e| RunFailure::Failed(format!("stored params: {e}")))?;
+        (ctx.progress)(Progress::new(0, 1, 0, None, None, 0));
+        let table = match crate::pipeline::calibrate(&req.config(), ctx.cancel) {
+            Ok(t) => t,
+            Err(PlanError::Cancelled) => return Err(RunFailure::Stopped),
+            Err(e) => return Err(RunFailure::Failed(e.to_string())),
+        };
+        (ctx.progress)(Progress::new(
+            1,
+            1,
+            0,
+            None,
+            None,
+            t0.elapsed().as_millis() as u64,
+        ));
+        let bytes = serde_json::to_vec_pretty(&table)
+            .map_err(|e| RunFailure::Failed(format!("cannot encode the table: {e}")))?;
+        Ok(RunOutput {
+            result: serde_json::to_value(&table)
+                .map_err(|e| RunFailure::Failed(format!("cannot encode the table: {e}")))?,
+            artefacts: vec![Artefact {
+                name: "calibration.json".into(),
+                content_type: "application/json".into(),
+                bytes,
+            }],
         })
     }
 }

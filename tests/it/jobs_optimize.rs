@@ -3,7 +3,8 @@
 //! has before/after figures and weights, and its artefacts download; a
 //! running optimization canceled through the API is `canceled` within 2 s
 //! with its best result so far kept; bad optimize requests are 400/422
-//! problems before anything is enqueued.
+//! problems before anything is enqueued; a small `calibrate` job writes
+//! its SCR table.
 
 use crate::api_support::{TestApp, problem, spawn_app};
 use crate::jobs_support::fast_config;
@@ -241,5 +242,50 @@ async fn bad_optimize_requests_are_problems() {
         .await
         .unwrap();
     assert_eq!(list["jobs"].as_array().map_or(0, |a| a.len()), 0, "{list}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn calibrate_job_writes_the_table() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let res = post(
+        &app,
+        json!({"kind": "calibrate", "points": 300, "omegas": [0.0, 1.0], "alpha_beta": [[2.0, 1.5]]}),
+    )
+    .await;
+    assert_eq!(res.status(), 202, "{}", res.text().await.unwrap());
+    let id = res.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let done = wait(&app, &id, Duration::from_secs(60), terminal).await;
+    assert_eq!(done["status"], "succeeded", "{done:#}");
+    let bytes = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result/calibration.json")))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
+    let table: anistitch::pipeline::CalibrationTable = serde_json::from_slice(&bytes).unwrap();
+    assert_eq!(table.points, 300);
+    assert_eq!(table.rows.len(), 2);
+    // Anisotropic (ω = 0) plans follow the direction more than isotropic ones.
+    let scr = |w: f64| {
+        table
+            .rows
+            .iter()
+            .find(|r| r.omega == w)
+            .map(|r| r.scr)
+            .unwrap()
+    };
+    assert!(scr(0.0) != scr(1.0), "{table:?}");
+    let res = post(&app, json!({"kind": "calibrate", "omegas": [1.5]})).await;
+    let status = res.status().as_u16();
+    assert!(status == 400 || status == 422, "{status}");
+    let p = problem(res, status).await;
+    assert!(p.to_string().contains("omegas"), "{p}");
     app.stop().await;
 }
