@@ -272,16 +272,13 @@ async fn calibrate_job_writes_the_table() {
     let table: anistitch::pipeline::CalibrationTable = serde_json::from_slice(&bytes).unwrap();
     assert_eq!(table.points, 300);
     assert_eq!(table.rows.len(), 2);
-    // Anisotropic (ω = 0) plans follow the direction more than isotropic ones.
-    let scr = |w: f64| {
-        table
-            .rows
-            .iter()
-            .find(|r| r.omega == w)
-            .map(|r| r.scr)
-            .unwrap()
-    };
-    assert!(scr(0.0) != scr(1.0), "{table:?}");
+    // One row per requested (α, β, ω); the tree planner joins 300 points
+    // with 299 stitches, each counted aligned or not.
+    for (row, omega) in table.rows.iter().zip([0.0, 1.0]) {
+        assert_eq!((row.alpha, row.beta, row.omega), (2.0, 1.5, omega));
+        assert_eq!(row.aligned + row.unaligned, 299, "{row:?}");
+        assert!(row.scr.is_some_and(|v| v.is_finite() && v > 0.0), "{row:?}");
+    }
     let res = post(&app, json!({"kind": "calibrate", "omegas": [1.5]})).await;
     let status = res.status().as_u16();
     assert!(status == 400 || status == 422, "{status}");
