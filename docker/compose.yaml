@@ -1,8 +1,7 @@
 # anistitch with its embedded SQLite store on a volume:
 #   docker compose -f docker/compose.yaml up --build
-# With PostgreSQL for durable jobs shared by replicas:
+# Two replicas on one PostgreSQL (ports 8081 and 8082):
 #   docker compose -f docker/compose.yaml --profile postgres up --build
-# (then set ANISTITCH_DATABASE_URL below, or run the `anistitch-pg` service).
 name: anistitch
 
 services:
@@ -21,8 +20,10 @@ services:
     stop_grace_period: 70s
     restart: unless-stopped
 
-  # The same service keeping jobs in PostgreSQL (plans stay in /data).
-  anistitch-pg:
+  # Scale-out: two replicas sharing one PostgreSQL (plans, artefacts, jobs
+  # and the queue all live there, so any replica answers any URL, and the
+  # jobs of a replica that dies are taken over by the other).
+  replica-a: &replica
     profiles: ["postgres"]
     image: anistitch:latest
     depends_on:
@@ -31,12 +32,19 @@ services:
     ports:
       - "8081:8080"
     volumes:
-      - anistitch-pg-data:/data
+      - replica-a-data:/data
     environment:
       RUST_LOG: info
       ANISTITCH_DATABASE_URL: postgres://anistitch:anistitch@postgres:5432/anistitch
     stop_grace_period: 70s
     restart: unless-stopped
+
+  replica-b:
+    <<: *replica
+    ports:
+      - "8082:8080"
+    volumes:
+      - replica-b-data:/data
 
   postgres:
     profiles: ["postgres"]
@@ -55,5 +63,6 @@ services:
 
 volumes:
   anistitch-data:
-  anistitch-pg-data:
+  replica-a-data:
+  replica-b-data:
   postgres-data:

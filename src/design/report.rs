@@ -59,9 +59,6 @@ impl From<&Evaluation> for Figures {
     }
 }
 
-/// Rounding margin of the DST grid (0.1 mm units, both ends): 0.1·√2 mm.
-const GRID_MARGIN_MM: f64 = 0.15;
-
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSansMono.ttf");
 
 fn register_font() {
@@ -269,16 +266,12 @@ pub fn build(
     if before.target > 0.0 && after.target.is_finite() {
         result["target_reduction"] = serde_json::json!(before.target / after.target.max(1e-300));
     }
-    // The stitch plan of the best maps (as written).
-    // The machine file rounds every needle position to its 0.1 mm grid,
-    // which can shorten or lengthen a stitch by up to 0.1·√2 mm: plan
-    // inside the limits by that margin so the DST still meets them.
+    // The stitch plan of the best maps (as written). Export checks the
+    // stitch limits on the plan's own lengths, so the 0.1 mm rounding of
+    // the machine grid does not refuse a plan that meets them.
     let machine = problem.scenario.plan.limits;
     let mut params = problem.scenario.plan.clone();
     params.fabric_mm = fabric;
-    params.limits.min_stitch_mm = machine.min_stitch_mm + GRID_MARGIN_MM;
-    params.limits.max_stitch_mm =
-        (machine.max_stitch_mm - GRID_MARGIN_MM).max(params.limits.min_stitch_mm + GRID_MARGIN_MM);
     match plan(&d, Some(&n), &params, &AtomicBool::new(false)) {
         Ok(doc) => {
             result["plan"] = serde_json::to_value(&doc.stats).unwrap_or_default();
@@ -289,7 +282,7 @@ pub fn build(
             match export(&doc.needle_events, Format::Dst, &export_cfg) {
                 Ok(e) => files.push(OutputFile {
                     name: "stitches.dst".into(),
-                    content_type: "application/octet-stream",
+                    content_type: Format::Dst.media_type(),
                     bytes: e.bytes,
                 }),
                 Err(e) => result["dst_refused"] = e.to_string().into(),

@@ -232,35 +232,40 @@ async fn two_postgres_replicas_one_killed_every_job_succeeds_exactly_once() {
     let db = PgDatabase::create().await;
     let (da, dbb) = (scratch(), scratch());
     let c = reqwest::Client::new();
+    // A runs alone first, so that what it is running when it dies is known
+    // to be its own; B joins, half the jobs go through each, then A dies
+    // while its queue share keeps it busy (each job takes ~1 s).
     let mut a = Node::start(da.path(), Some(&db.url()));
-    let b = Node::start(dbb.path(), Some(&db.url()));
+    let body = json!({"kind": "optimize", "generations": 10, "ms_per_generation": 100});
     let mut ids = vec![];
-    for k in 0..20 {
-        let base = if k % 2 == 0 { &a.base } else { &b.base };
-        let job = post(
-            &c,
-            base,
-            json!({"kind": "optimize", "generations": 8, "ms_per_generation": 60}),
-        )
-        .await;
+    for _ in 0..10 {
+        let job = post(&c, &a.base, body.clone()).await;
+        ids.push(job["id"].as_str().unwrap().to_string());
+    }
+    let t0 = Instant::now();
+    loop {
+        let mut running = false;
+        for id in &ids {
+            running |= get(&c, &a.base, id).await["status"] == "processing";
+        }
+        if running {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "A never started a job"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let b = Node::start(dbb.path(), Some(&db.url()));
+    for _ in 0..10 {
+        let job = post(&c, &b.base, body.clone()).await;
         ids.push(job["id"].as_str().unwrap().to_string());
     }
     // Any replica answers any job.
     for id in &ids {
         get(&c, &b.base, id).await;
-    }
-    // Kill A while it runs something.
-    let t0 = Instant::now();
-    loop {
-        let mut running_on_a = false;
-        for id in &ids {
-            let j = get(&c, &a.base, id).await;
-            running_on_a |= j["status"] == "processing";
-        }
-        if running_on_a || t0.elapsed() > Duration::from_secs(20) {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        get(&c, &a.base, id).await;
     }
     a.kill9();
     let mut taken_over = 0;
@@ -269,7 +274,7 @@ async fn two_postgres_replicas_one_killed_every_job_succeeds_exactly_once() {
         assert_eq!(done["status"], "succeeded", "{done:#}");
         taken_over += usize::from(done["attempt"].as_u64() >= Some(2));
         let (hist, _) = history(&c, &b.base, id).await;
-        assert_eq!(hist, (1..=8).collect::<Vec<u64>>(), "{id}: generations");
+        assert_eq!(hist, (1..=10).collect::<Vec<u64>>(), "{id}: generations");
     }
     // The kill orphaned work that B then took over and finished.
     assert!(taken_over >= 1, "no job was running on the killed replica");
