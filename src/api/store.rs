@@ -88,45 +88,33 @@ pub struct Store {
     retention: Retention,
 }
 
-const SQLITE_SCHEMA: &[&str] = &[
-    "CREATE TABLE IF NOT EXISTS plans (
-        id TEXT PRIMARY KEY NOT NULL,
-        created_at INTEGER NOT NULL,
-        expires_at INTEGER NOT NULL,
-        resource BLOB NOT NULL,
-        size_bytes INTEGER NOT NULL
-    )",
-    "CREATE INDEX IF NOT EXISTS plans_created ON plans (created_at)",
-    "CREATE INDEX IF NOT EXISTS plans_expires ON plans (expires_at)",
-    "CREATE TABLE IF NOT EXISTS plan_artefacts (
-        plan_id TEXT NOT NULL REFERENCES plans (id) ON DELETE CASCADE,
-        name TEXT NOT NULL,
-        media_type TEXT NOT NULL,
-        etag TEXT NOT NULL,
-        body BLOB NOT NULL,
-        PRIMARY KEY (plan_id, name)
-    )",
-];
-
-const POSTGRES_SCHEMA: &[&str] = &[
-    "CREATE TABLE IF NOT EXISTS plans (
-        id TEXT PRIMARY KEY NOT NULL,
-        created_at BIGINT NOT NULL,
-        expires_at BIGINT NOT NULL,
-        resource BYTEA NOT NULL,
-        size_bytes BIGINT NOT NULL
-    )",
-    "CREATE INDEX IF NOT EXISTS plans_created ON plans (created_at)",
-    "CREATE INDEX IF NOT EXISTS plans_expires ON plans (expires_at)",
-    "CREATE TABLE IF NOT EXISTS plan_artefacts (
-        plan_id TEXT NOT NULL REFERENCES plans (id) ON DELETE CASCADE,
-        name TEXT NOT NULL,
-        media_type TEXT NOT NULL,
-        etag TEXT NOT NULL,
-        body BYTEA NOT NULL,
-        PRIMARY KEY (plan_id, name)
-    )",
-];
+/// The plan tables, in the dialect of the backend: `blob` and `int` are
+/// SQLite's `BLOB`/`INTEGER` or PostgreSQL's `BYTEA`/`BIGINT`.
+fn schema(blob: &str, int: &str) -> [String; 4] {
+    [
+        format!(
+            "CREATE TABLE IF NOT EXISTS plans (
+                id TEXT PRIMARY KEY NOT NULL,
+                created_at {int} NOT NULL,
+                expires_at {int} NOT NULL,
+                resource {blob} NOT NULL,
+                size_bytes {int} NOT NULL
+            )"
+        ),
+        "CREATE INDEX IF NOT EXISTS plans_created ON plans (created_at)".to_string(),
+        "CREATE INDEX IF NOT EXISTS plans_expires ON plans (expires_at)".to_string(),
+        format!(
+            "CREATE TABLE IF NOT EXISTS plan_artefacts (
+                plan_id TEXT NOT NULL REFERENCES plans (id) ON DELETE CASCADE,
+                name TEXT NOT NULL,
+                media_type TEXT NOT NULL,
+                etag TEXT NOT NULL,
+                body {blob} NOT NULL,
+                PRIMARY KEY (plan_id, name)
+            )"
+        ),
+    ]
+}
 
 fn millis(t: DateTime<Utc>) -> i64 {
     t.timestamp_millis()
@@ -174,8 +162,11 @@ impl Store {
             .max_connections(4)
             .connect_with(opts)
             .await?;
-        for stmt in SQLITE_SCHEMA {
-            sqlx::query(*stmt).execute(&pool).await?;
+        for stmt in schema("BLOB", "INTEGER") {
+            // Our own constant text, not input.
+            sqlx::query(sqlx::AssertSqlSafe(stmt))
+                .execute(&pool)
+                .await?;
         }
         Ok(Store {
             backend: Backend::Sqlite(pool),
@@ -196,8 +187,10 @@ impl Store {
         sqlx::query("SELECT pg_advisory_xact_lock(7318001)")
             .execute(&mut *tx)
             .await?;
-        for stmt in POSTGRES_SCHEMA {
-            sqlx::query(*stmt).execute(&mut *tx).await?;
+        for stmt in schema("BYTEA", "BIGINT") {
+            sqlx::query(sqlx::AssertSqlSafe(stmt))
+                .execute(&mut *tx)
+                .await?;
         }
         tx.commit().await?;
         Ok(Store {

@@ -41,7 +41,7 @@
 
 use super::dct::{Channel, DesignMaps, MapSpace, pixel_is_isotropic};
 use super::optimize::Problem;
-use crate::maps::{DirectionMap, FabricSize};
+use crate::maps::{DirectionMap, FabricSize, bilinear};
 use crate::pipeline::PlanParams;
 use crate::sim::{
     self, ClothSpec, CubeSpec, Scenario, SimInput, SimResult, SolverConfig, StiffnessModel,
@@ -704,27 +704,6 @@ struct PointSample {
     d: Option<[f64; 2]>,
 }
 
-/// The maps' bilinear lookup, exactly as `maps` computes it.
-fn bilinear(fabric: &FabricSize, w: u32, h: u32, x: f64, y: f64) -> [(usize, f64); 4] {
-    let fx = (x / fabric.width_mm * w as f64 - 0.5).clamp(0.0, (w - 1) as f64);
-    let fy = (y / fabric.height_mm * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
-    let fx = if fx.is_finite() { fx } else { 0.0 };
-    let fy = if fy.is_finite() { fy } else { 0.0 };
-    let i0 = (fx.floor() as u32).min(w - 1);
-    let j0 = (fy.floor() as u32).min(h - 1);
-    let i1 = (i0 + 1).min(w - 1);
-    let j1 = (j0 + 1).min(h - 1);
-    let tx = fx - i0 as f64;
-    let ty = fy - j0 as f64;
-    let idx = |i: u32, j: u32| (j as usize) * (w as usize) + i as usize;
-    [
-        (idx(i0, j0), (1.0 - tx) * (1.0 - ty)),
-        (idx(i1, j0), tx * (1.0 - ty)),
-        (idx(i0, j1), (1.0 - tx) * ty),
-        (idx(i1, j1), tx * ty),
-    ]
-}
-
 /// Rodrigues coefficients A(s) = sin t / t, B(s) = (1 − cos t)/t² of
 /// s = t² and their s-derivatives.
 fn rodrigues(s: f64) -> (f64, f64, f64, f64) {
@@ -1216,13 +1195,8 @@ impl DesignProblem {
             if *g == 0.0 {
                 continue;
             }
-            let (i, j) = (s.i, s.j);
-            let d = [
-                ((j % n) as f64 - (i % n) as f64) * h,
-                ((j / n) as f64 - (i / n) as f64) * h,
-            ];
-            let u = [d[0] / s.rest, d[1] / s.rest];
-            for p in [i, j] {
+            let u = s.rest_direction(n, h);
+            for p in [s.i, s.j] {
                 let (_, part) = km_partials(model, &samples[p], u);
                 for a in 0..4 {
                     gp[p][a] += g * half_km * part[a];
@@ -1286,11 +1260,7 @@ impl DesignProblem {
                 .iter()
                 .map(|s| {
                     let (i, j) = (s.i, s.j);
-                    let d = [
-                        ((j % n) as f64 - (i % n) as f64) * h,
-                        ((j / n) as f64 - (i / n) as f64) * h,
-                    ];
-                    let u = [d[0] / s.rest, d[1] / s.rest];
+                    let u = s.rest_direction(n, h);
                     let km = 0.5
                         * (km_partials(model, &samples[i], u).0
                             + km_partials(model, &samples[j], u).0);

@@ -274,7 +274,7 @@ fn image_error(map: MapKind, e: image::ImageError, limits: &DecodeLimits) -> Map
 /// Bilinear weights for a lookup at fabric point (x, y) on a w×h grid:
 /// pixel centres sit at ((i + ½)·w_mm/w, (j + ½)·h_mm/h); outside the outer
 /// centres the edge value is held (clamp to edge).
-fn bilinear(fabric: &FabricSize, w: u32, h: u32, x: f64, y: f64) -> [(usize, f64); 4] {
+pub(crate) fn bilinear(fabric: &FabricSize, w: u32, h: u32, x: f64, y: f64) -> [(usize, f64); 4] {
     let fx = (x / fabric.width_mm * w as f64 - 0.5).clamp(0.0, (w - 1) as f64);
     let fy = (y / fabric.height_mm * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
     let fx = if fx.is_finite() { fx } else { 0.0 };

@@ -431,11 +431,7 @@ pub fn spring_stiffness(input: &SimInput) -> Result<Vec<f64>, SimError> {
         .iter()
         .map(|s| {
             let (i, j) = (s.i, s.j);
-            let d = [
-                ((j % n) as f64 - (i % n) as f64) * h,
-                ((j / n) as f64 - (i / n) as f64) * h,
-            ];
-            let u = [d[0] / s.rest, d[1] / s.rest];
+            let u = s.rest_direction(n, h);
             let km = 0.5
                 * (input.stiffness.point_contribution(pm[i], u)
                     + input.stiffness.point_contribution(pm[j], u));

@@ -33,6 +33,18 @@ pub struct Spring {
     pub rest: f64,
 }
 
+impl Spring {
+    /// Unit vector from particle i to j in the flat n × n lattice of
+    /// spacing h (the direction the maps' alignment is measured against).
+    pub fn rest_direction(&self, n: usize, h: f64) -> [f64; 2] {
+        let (i, j) = (self.i, self.j);
+        [
+            ((j % n) as f64 - (i % n) as f64) * h / self.rest,
+            ((j / n) as f64 - (i / n) as f64) * h / self.rest,
+        ]
+    }
+}
+
 /// An axis-aligned box in the body frame (m).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoxShape {
