@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Bounded load check for durable jobs (issue 8, item 6): while two CPU-heavy
-# `plan` jobs run on the jobs' own pool, time GET /v1/jobs/{id} and a
-# synchronous request and report p50/p99. Needs a release build:
+# Bounded load check for durable jobs (issue 8, item 6): while two
+# optimizations (CMA-ES on the table, each evaluating its population on the
+# jobs' own pool) run, time GET /v1/jobs/{id} and synchronous requests
+# (an example map, and a small POST /v1/plans) and report p50/p99.
+# Needs a release build:
 #   cargo build --release && scripts/jobs-load.sh [N_REQUESTS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -29,8 +31,8 @@ def pct(xs, p):
 ids = []
 for seed in (1, 2):
     req = urllib.request.Request(base + "/v1/jobs", method="POST",
-        data=json.dumps({"kind": "plan", "density_example": "gradient", "example_size": 512,
-                         "params": {"points": 30000, "seed": seed}}).encode(),
+        data=json.dumps({"kind": "optimize", "scenario": "table", "generations": 200,
+                         "seed": seed}).encode(),
         headers={"content-type": "application/json"})
     ids.append(json.load(urllib.request.urlopen(req))["id"])
 time.sleep(1)
@@ -40,8 +42,11 @@ def status(i):
 running = [status(i) for i in ids]
 gets = [call("GET", "/v1/jobs/" + ids[k % 2]) for k in range(n)]
 sync = [call("GET", "/v1/examples/gradient.png?size=128") for _ in range(n // 10)]
+plans = [call("POST", "/v1/plans", {"density_example": "gradient", "params": {"points": 500, "seed": k}})
+         for k in range(10)]
 after = [status(i) for i in ids]
 print(f"jobs while measuring: {running} -> {after}")
 print(f"GET /v1/jobs/{{id}}: n={n} p50={pct(gets, .5):.2f} ms p99={pct(gets, .99):.2f} ms")
 print(f"GET /v1/examples/gradient.png (sync CPU path): n={len(sync)} p50={pct(sync, .5):.2f} ms p99={pct(sync, .99):.2f} ms")
+print(f"POST /v1/plans, 500 points (sync plans): n={len(plans)} p50={pct(plans, .5):.2f} ms max={max(plans) * 1000:.2f} ms")
 PY
