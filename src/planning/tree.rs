@@ -370,17 +370,13 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
             adj[v as usize].push(u);
         }
     }
-    // Which side of a cut a point is on, in O(1): DFS entry/exit times of
-    // the current tree (x is below c iff tin[c] ≤ tin[x] < tout[c]). They
-    // are recomputed only after a replacement changed the tree, so a cut
-    // costs O(1) per query instead of a search of the smaller side (which
-    // on a chain-like, well-aligned tree is most of it).
-    let mut tin = vec![0u32; n];
-    let mut tout = vec![0u32; n];
-    let mut up = vec![NONE; n];
-    let mut dirty = true;
+    let mut label = vec![0u8; n];
+    let mut stamp = vec![0u32; n];
+    let mut query = vec![0u32; n];
+    let mut round = 0u32;
     let mut replaced = 0usize;
-    let mut dfs: Vec<(u32, usize)> = Vec::new();
+    let mut qa: Vec<u32> = Vec::new();
+    let mut qb: Vec<u32> = Vec::new();
     for (k, &(u, v)) in off.iter().enumerate() {
         if k % 256 == 0 {
             check_cancel(cancel)?;
@@ -390,23 +386,65 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
         if !adj[u].contains(&(v as u32)) {
             continue;
         }
-        if dirty {
-            euler_intervals(&adj, root, &mut tin, &mut tout, &mut up, &mut dfs);
-            dirty = false;
-        }
-        // The cut's lower end c (side 1 is u's, side 2 is v's).
-        let (c, side_c) = if up[v] == u as u32 {
-            (v, 2u8)
-        } else {
-            (u, 1u8)
-        };
         adj[u].retain(|&x| x != v as u32);
         adj[v].retain(|&x| x != u as u32);
+        round += 1;
+        let mut pending = 0usize;
+        for &q in inp.nb.of(u).iter().chain(inp.nb.of(v)) {
+            if query[q as usize] != round {
+                query[q as usize] = round;
+                pending += 1;
+            }
+        }
+        // Lockstep BFS: side 1 from u, side 2 from v.
+        qa.clear();
+        qb.clear();
+        let (mut ha, mut hb) = (0usize, 0usize);
+        let mark =
+            |x: usize, side: u8, pending: &mut usize, stamp: &mut [u32], label: &mut [u8]| {
+                stamp[x] = round;
+                label[x] = side;
+                if query[x] == round {
+                    *pending -= 1;
+                }
+            };
+        mark(u, 1, &mut pending, &mut stamp, &mut label);
+        mark(v, 2, &mut pending, &mut stamp, &mut label);
+        qa.push(u as u32);
+        qb.push(v as u32);
+        let exhausted_side = loop {
+            if pending == 0 {
+                break 0u8;
+            }
+            if ha == qa.len() {
+                break 1;
+            }
+            if hb == qb.len() {
+                break 2;
+            }
+            let x = qa[ha] as usize;
+            ha += 1;
+            for &y in &adj[x] {
+                if stamp[y as usize] != round {
+                    mark(y as usize, 1, &mut pending, &mut stamp, &mut label);
+                    qa.push(y);
+                }
+            }
+            let x = qb[hb] as usize;
+            hb += 1;
+            for &y in &adj[x] {
+                if stamp[y as usize] != round {
+                    mark(y as usize, 2, &mut pending, &mut stamp, &mut label);
+                    qb.push(y);
+                }
+            }
+        };
         let side_of = |x: usize| -> u8 {
-            if tin[c] <= tin[x] && tin[x] < tout[c] {
-                side_c
+            if stamp[x] == round {
+                label[x]
             } else {
-                3 - side_c
+                // Unlabelled: on the side that was not exhausted.
+                if exhausted_side == 1 { 2 } else { 1 }
             }
         };
         let best_from = |a: usize, other: u8| -> Option<(f64, usize)> {
@@ -437,7 +475,6 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
         let (a, b) = match pick {
             Some((w1, nu, nv)) if w1 < old => {
                 replaced += 1;
-                dirty = true;
                 (nu, nv)
             }
             _ => (u, v),
@@ -482,36 +519,4 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
         off_direction_before: off_before,
         replaced,
     })
-}
-/// DFS entry and exit times and parents of the tree `adj` from `root`
-/// (iterative: trees are chains of up to a million points).
-fn euler_intervals(
-    adj: &[Vec<u32>],
-    root: usize,
-    tin: &mut [u32],
-    tout: &mut [u32],
-    up: &mut [u32],
-    stack: &mut Vec<(u32, usize)>,
-) {
-    let mut t = 0u32;
-    stack.clear();
-    up[root] = NONE;
-    tin[root] = t;
-    t += 1;
-    stack.push((root as u32, 0));
-    while let Some(top) = stack.last_mut() {
-        let (x, next) = (top.0 as usize, top.1);
-        if let Some(&y) = adj[x].get(next) {
-            top.1 += 1;
-            if y != up[x] {
-                up[y as usize] = x as u32;
-                tin[y as usize] = t;
-                t += 1;
-                stack.push((y, 0));
-            }
-        } else {
-            tout[x] = t;
-            stack.pop();
-        }
-    }
 }
