@@ -11,7 +11,9 @@ cd "$root"
 max_time="${1:-${SCHEMATHESIS_MAX_TIME:-120}}"
 scripts/oracle-venv.sh
 st="$root/target/oracle-venv/bin/schemathesis"
-cargo build --quiet --bin anistitch
+# The binary as `cargo test` builds it (same features as the tests, so
+# after the test run this rebuilds nothing).
+cargo test --quiet --no-run 2>/dev/null || cargo build --quiet --bin anistitch
 bin="$root/target/debug/anistitch"
 data="$(mktemp -d)"
 pid=""
