@@ -7,7 +7,7 @@
 //! validate and render the same way. Not here: HTTP, JSON request shapes,
 //! storage, or the planning itself (`pipeline`).
 
-use crate::export::{ExportConfig, ExportError, Format, export};
+use crate::export::{ExportConfig, ExportError, Format, export_many};
 use crate::maps::{DecodeLimits, DensityMap, DirectionMap, MapError};
 use crate::pipeline::{PlanDocument, PlanError, PlanParams, plan};
 use std::sync::atomic::AtomicBool;
@@ -235,9 +235,14 @@ pub fn render(
         limits: doc.params.limits,
         ..ExportConfig::default()
     };
-    for &format in formats {
+    // One conversion and one safety report for every format.
+    let written = match export_many(&doc.needle_events, formats, &cfg) {
+        Ok(per_format) => per_format,
+        Err(error) => formats.iter().map(|_| Err(error.clone())).collect(),
+    };
+    for (&format, result) in formats.iter().zip(written) {
         let name = stitches_name(format);
-        match export(&doc.needle_events, format, &cfg) {
+        match result {
             Ok(e) => out.files.push(PlanFile {
                 name,
                 media_type: format.media_type(),

@@ -47,47 +47,67 @@ pub struct DstRecord {
 
 /// Encode one stitch or jump record; `None` if a displacement exceeds
 /// ±121 or the command is not a movement. Greedy balanced ternary with the
-/// same thresholds as pyembroidery and libembroidery (notes §1.3).
+/// same thresholds as pyembroidery and libembroidery (notes §1.3), looked
+/// up per axis: the two axes use disjoint bits, so a record is the OR of
+/// its x bits, its y bits and the command bits.
 pub fn encode_record(dx: i32, dy: i32, command: DstCommand) -> Option<[u8; 3]> {
     if dx.abs() > MAX_UNITS || dy.abs() > MAX_UNITS {
         return None;
     }
-    let mut b = match command {
-        DstCommand::Stitch => [0, 0, 0x03],
-        DstCommand::Jump => [0, 0, 0x83],
+    let base = match command {
+        DstCommand::Stitch => 0x03,
+        DstCommand::Jump => 0x83,
         DstCommand::ColorChange | DstCommand::SequinMode => return None,
     };
-    // (byte, bit) for +d and −d at weights 81, 27, 9, 3, 1.
-    const X: [(usize, u8, u8, i32); 5] = [
-        (2, 0x04, 0x08, 81),
-        (1, 0x04, 0x08, 27),
-        (0, 0x04, 0x08, 9),
-        (1, 0x01, 0x02, 3),
-        (0, 0x01, 0x02, 1),
-    ];
-    const Y: [(usize, u8, u8, i32); 5] = [
-        (2, 0x20, 0x10, 81),
-        (1, 0x20, 0x10, 27),
-        (0, 0x20, 0x10, 9),
-        (1, 0x80, 0x40, 3),
-        (0, 0x80, 0x40, 1),
-    ];
-    for (table, mut r) in [(&X, dx), (&Y, dy)] {
-        for &(byte, plus, minus, w) in table.iter() {
+    let x = ENCODE_X[(dx + MAX_UNITS) as usize];
+    let y = ENCODE_Y[(dy + MAX_UNITS) as usize];
+    Some([x[0] | y[0], x[1] | y[1], x[2] | y[2] | base])
+}
+
+/// (byte, bit for +w, bit for −w, w) of one axis at weights 81, 27, 9, 3, 1.
+type AxisBits = [(usize, u8, u8, i32); 5];
+const X_BITS: AxisBits = [
+    (2, 0x04, 0x08, 81),
+    (1, 0x04, 0x08, 27),
+    (0, 0x04, 0x08, 9),
+    (1, 0x01, 0x02, 3),
+    (0, 0x01, 0x02, 1),
+];
+const Y_BITS: AxisBits = [
+    (2, 0x20, 0x10, 81),
+    (1, 0x20, 0x10, 27),
+    (0, 0x20, 0x10, 9),
+    (1, 0x80, 0x40, 3),
+    (0, 0x80, 0x40, 1),
+];
+
+/// The record bits of every displacement −121..=121 on one axis.
+const fn encode_table(bits: &AxisBits) -> [[u8; 3]; 243] {
+    let mut t = [[0u8; 3]; 243];
+    let mut i = 0;
+    while i < 243 {
+        let mut r = i as i32 - MAX_UNITS;
+        let mut k = 0;
+        while k < 5 {
+            let (byte, plus, minus, w) = bits[k];
             // Take ±w when |r| > w/2, i.e. the remainder's nearest multiple.
-            let half = w / 2;
-            if r > half {
-                b[byte] |= plus;
+            if r > w / 2 {
+                t[i][byte] |= plus;
                 r -= w;
-            } else if r < -half {
-                b[byte] |= minus;
+            } else if r < -(w / 2) {
+                t[i][byte] |= minus;
                 r += w;
             }
+            k += 1;
         }
-        debug_assert_eq!(r, 0);
+        assert!(r == 0, "balanced ternary covers ±121 exactly");
+        i += 1;
     }
-    Some(b)
+    t
 }
+
+static ENCODE_X: [[u8; 3]; 243] = encode_table(&X_BITS);
+static ENCODE_Y: [[u8; 3]; 243] = encode_table(&Y_BITS);
 
 const fn bit(b: u8, n: u32) -> i8 {
     ((b >> n) & 1) as i8
@@ -169,7 +189,13 @@ pub struct HeaderOverflow {
 /// ±`MAX_ABS_UNITS`) as a complete DST file.
 pub(crate) fn write(events: &[MachineEvent], o: &WriteOptions) -> Result<Vec<u8>, HeaderOverflow> {
     let mut body = Body {
-        bytes: Vec::with_capacity(events.len() * 3 + 64),
+        // The header is filled in once its numbers are known; the body is
+        // written behind it so a million records are not copied again.
+        bytes: {
+            let mut b = Vec::with_capacity(HEADER_LEN + events.len() * 3 + 64);
+            b.resize(HEADER_LEN, b' ');
+            b
+        },
         records: 0,
         color_changes: 0,
     };
@@ -225,11 +251,9 @@ pub(crate) fn write(events: &[MachineEvent], o: &WriteOptions) -> Result<Vec<u8>
         0,
         0
     );
-    let mut out = Vec::with_capacity(HEADER_LEN + body.bytes.len());
-    out.extend_from_slice(header.as_bytes());
-    debug_assert!(out.len() <= HEADER_LEN);
-    out.resize(HEADER_LEN, b' ');
-    out.extend_from_slice(&body.bytes);
+    debug_assert!(header.len() <= HEADER_LEN);
+    let mut out = body.bytes;
+    out[..header.len()].copy_from_slice(header.as_bytes());
     Ok(out)
 }
 

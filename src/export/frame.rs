@@ -89,8 +89,8 @@ impl MachineFrame {
     /// Library mm → machine units (0.1 mm, +y up), rounded to the nearest unit.
     pub fn to_machine_f64(&self, x: f64, y: f64) -> (f64, f64) {
         (
-            ((x - self.origin_x_mm) * UNITS_PER_MM).round(),
-            (-(y - self.origin_y_mm) * UNITS_PER_MM).round(),
+            round_half_away((x - self.origin_x_mm) * UNITS_PER_MM),
+            round_half_away(-(y - self.origin_y_mm) * UNITS_PER_MM),
         )
     }
 
@@ -112,20 +112,23 @@ pub struct MachineEvent {
     pub y: i32,
 }
 
-/// Convert finite events whose machine positions are within
-/// [`MAX_ABS_UNITS`] (the caller checks both).
-pub(crate) fn to_machine(events: &[NeedleEvent], frame: &MachineFrame) -> Vec<MachineEvent> {
-    events
-        .iter()
-        .map(|e| {
-            let (x, y) = frame.to_machine_f64(e.x, e.y);
-            MachineEvent {
-                kind: e.kind,
-                x: x as i32,
-                y: y as i32,
-            }
-        })
-        .collect()
+/// `f64::round` (half away from zero) without the libm call that baseline
+/// x86-64 makes of it: a million positions are rounded per file.
+#[inline]
+fn round_half_away(x: f64) -> f64 {
+    // From 2⁵² on every f64 is an integer (and NaN/∞ pass through).
+    if x.is_nan() || x.abs() >= 4_503_599_627_370_496.0 {
+        return x;
+    }
+    let t = x as i64 as f64; // exact truncation in this range
+    let d = x - t; // exact: both are within one unit of each other
+    if d >= 0.5 {
+        t + 1.0
+    } else if d <= -0.5 {
+        t - 1.0
+    } else {
+        t.copysign(x) // −0.3 rounds to −0, as std's does
+    }
 }
 
 /// Intermediate and final points of a move from `from` to `to` in equal
@@ -205,7 +208,12 @@ pub(crate) fn for_each_step(
         let to = (e.x, e.y);
         match e.kind {
             NeedleKind::Stitch => {
-                let n = split_count(cur, to, max);
+                let n = if (to.0 - cur.0).abs() <= max && (to.1 - cur.1).abs() <= max {
+                    // The common case: one record, no division.
+                    usize::from(to != cur)
+                } else {
+                    split_count(cur, to, max)
+                };
                 let mut prev = cur;
                 if cut {
                     split_move(cur, to, max, |x, y| {
@@ -273,6 +281,38 @@ mod tests {
         // 1 mm right of and 2 mm above the centre (y down in the library).
         assert_eq!(f.to_machine_f64(51.0, 48.0), (10.0, 20.0));
         assert_eq!(f.to_library(10, 20), (51.0, 48.0));
+    }
+
+    #[test]
+    fn rounding_matches_std_round_half_away_from_zero() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let edges = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -2.5,
+            0.499_999_999_999_999_94,
+            -0.499_999_999_999_999_94,
+            4_503_599_627_370_495.5,
+            4_503_599_627_370_497.0,
+            -9.0e18,
+            1.0e300,
+            f64::INFINITY,
+        ];
+        for x in edges {
+            assert_eq!(round_half_away(x).to_bits(), x.round().to_bits(), "{x}");
+        }
+        assert!(round_half_away(f64::NAN).is_nan());
+        for _ in 0..100_000 {
+            let x: f64 = rng.random_range(-5000.0..5000.0);
+            let h = (x * 2.0).round() / 2.0; // exact halves too
+            for v in [x, h] {
+                assert_eq!(round_half_away(v).to_bits(), v.round().to_bits(), "{v}");
+            }
+        }
     }
 
     #[test]

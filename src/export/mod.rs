@@ -204,7 +204,6 @@ pub enum ExportError {
 struct Prepared {
     machine: Vec<MachineEvent>,
     frame: MachineFrame,
-    report: SafetyReport,
 }
 
 fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, ExportError> {
@@ -276,6 +275,7 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
     }
     let frame = MachineFrame::for_events(cfg.placement, events);
     let limit = frame::MAX_ABS_UNITS as f64;
+    let mut machine = Vec::with_capacity(events.len());
     for (index, e) in events.iter().enumerate() {
         let (x, y) = frame.to_machine_f64(e.x, e.y);
         if x.abs() > limit || y.abs() > limit {
@@ -286,14 +286,19 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
                 limit_mm: limit / frame::UNITS_PER_MM,
             });
         }
+        machine.push(MachineEvent {
+            kind: e.kind,
+            x: x as i32,
+            y: y as i32,
+        });
     }
-    let machine = frame::to_machine(events, &frame);
-    let report = safety::report_design(&machine, Some(events), &cfg.limits, cfg.trim_jumps);
-    Ok(Prepared {
-        machine,
-        frame,
-        report,
-    })
+    Ok(Prepared { machine, frame })
+}
+
+impl Prepared {
+    fn report(&self, events: &[NeedleEvent], cfg: &ExportConfig) -> SafetyReport {
+        safety::report_design(&self.machine, Some(events), &cfg.limits, cfg.trim_jumps)
+    }
 }
 
 /// The safety report of a path as `export` would place it, without writing
@@ -302,7 +307,7 @@ pub fn safety_report(
     events: &[NeedleEvent],
     cfg: &ExportConfig,
 ) -> Result<SafetyReport, ExportError> {
-    prepare(events, cfg).map(|p| p.report)
+    prepare(events, cfg).map(|p| p.report(events, cfg))
 }
 
 /// Write `events` as a `format` file. A path that breaks a machine limit
@@ -315,24 +320,73 @@ pub fn export(
     cfg: &ExportConfig,
 ) -> Result<Exported, ExportError> {
     let p = prepare(events, cfg)?;
-    if !cfg.allow_limit_violations && !p.report.violations.is_empty() {
-        let n = p.report.violations.len();
+    // The report and the writer only read the machine events: run them
+    // side by side and drop the bytes if the report refuses the path.
+    let (report, bytes) = rayon::join(|| p.report(events, cfg), || write(&p, format, cfg));
+    finish(format, report, bytes, p.frame, cfg)
+}
+
+/// [`export`] into several formats at once: the path is converted and its
+/// safety report computed once, the writers run in parallel. One result
+/// per format, in order; the outer error is an input error of the path
+/// (what `export` would give for every format), a refusal is per format.
+pub fn export_many(
+    events: &[NeedleEvent],
+    formats: &[Format],
+    cfg: &ExportConfig,
+) -> Result<Vec<Result<Exported, ExportError>>, ExportError> {
+    use rayon::prelude::*;
+    let p = prepare(events, cfg)?;
+    let (report, written) = rayon::join(
+        || p.report(events, cfg),
+        || {
+            formats
+                .par_iter()
+                .map(|&f| write(&p, f, cfg))
+                .collect::<Vec<_>>()
+        },
+    );
+    Ok(formats
+        .iter()
+        .zip(written)
+        .map(|(&format, bytes)| finish(format, report.clone(), bytes, p.frame, cfg))
+        .collect())
+}
+
+fn finish(
+    format: Format,
+    report: SafetyReport,
+    bytes: Result<Vec<u8>, ExportError>,
+    frame: MachineFrame,
+    cfg: &ExportConfig,
+) -> Result<Exported, ExportError> {
+    if !cfg.allow_limit_violations && !report.violations.is_empty() {
+        let n = report.violations.len();
         return Err(ExportError::Refused {
-            first: p.report.violations[0].clone(),
+            first: report.violations[0].clone(),
             more: if n > 1 {
                 format!(" and {} more violation(s)", n - 1)
             } else {
                 String::new()
             },
-            report: Box::new(p.report),
+            report: Box::new(report),
         });
     }
+    Ok(Exported {
+        format,
+        bytes: bytes?,
+        report,
+        frame,
+    })
+}
+
+fn write(p: &Prepared, format: Format, cfg: &ExportConfig) -> Result<Vec<u8>, ExportError> {
     let hoop_half = (
         (cfg.limits.hoop_width_mm * 5.0).floor() as i32,
         (cfg.limits.hoop_height_mm * 5.0).floor() as i32,
     );
     let fail = |reason: String| ExportError::Format { format, reason };
-    let bytes = match format {
+    Ok(match format {
         Format::Dst => dst::write(
             &p.machine,
             &dst::WriteOptions {
@@ -347,12 +401,6 @@ pub fn export(
         Format::Pes => pes::write(&p.machine, &cfg.label).map_err(fail)?,
         Format::Csv => csv::write(&p.machine),
         Format::Svg => svg::write(&p.machine, &cfg.label),
-    };
-    Ok(Exported {
-        format,
-        bytes,
-        report: p.report,
-        frame: p.frame,
     })
 }
 

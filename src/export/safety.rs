@@ -111,6 +111,57 @@ pub fn report_design(
     limits: &MachineLimits,
     trim_jumps: usize,
 ) -> SafetyReport {
+    // The hole count is the costly half and independent of the rest.
+    let (mut r, (count, at)) = rayon::join(
+        || scan(events, design, limits, trim_jumps),
+        || max_penetrations(events, limits.hole_radius_mm),
+    );
+    r.max_penetrations = count;
+    r.max_penetrations_at_mm = at.map(|(x, y)| (x as f64 / UNITS_PER_MM, y as f64 / UNITS_PER_MM));
+    if count > limits.max_penetrations {
+        let (x_mm, y_mm) = r.max_penetrations_at_mm.unwrap_or((0.0, 0.0));
+        r.violations.push(Violation::TooManyPenetrations {
+            count,
+            limit: limits.max_penetrations,
+            radius_mm: limits.hole_radius_mm,
+            x_mm,
+            y_mm,
+        });
+    }
+    let [bx0, by0, bx1, by1] = r.bounds_mm;
+    let (hw, hh) = (0.5 * limits.hoop_width_mm, 0.5 * limits.hoop_height_mm);
+    // A small tolerance: rounding to 0.1 mm must not push a design that was
+    // planned edge to edge out of the hoop.
+    let eps = 0.5 / UNITS_PER_MM;
+    if !events.is_empty() && (bx0 < -hw - eps || bx1 > hw + eps) {
+        r.fits_hoop = false;
+        r.violations.push(Violation::OutsideHoop {
+            field: "hoop_width_mm",
+            min_mm: bx0,
+            max_mm: bx1,
+            half_mm: hw,
+        });
+    }
+    if !events.is_empty() && (by0 < -hh - eps || by1 > hh + eps) {
+        r.fits_hoop = false;
+        r.violations.push(Violation::OutsideHoop {
+            field: "hoop_height_mm",
+            min_mm: by0,
+            max_mm: by1,
+            half_mm: hh,
+        });
+    }
+    r
+}
+
+/// Counts, lengths, bounds and the length violations: everything but the
+/// hole count.
+fn scan(
+    events: &[MachineEvent],
+    design: Option<&[NeedleEvent]>,
+    limits: &MachineLimits,
+    trim_jumps: usize,
+) -> SafetyReport {
     let design = design.filter(|d| d.len() == events.len());
     let mut longest_checked = 0.0f64;
     let mut r = SafetyReport {
@@ -143,8 +194,10 @@ pub fn report_design(
         y0 = y0.min(e.y);
         x1 = x1.max(e.x);
         y1 = y1.max(e.y);
-        let len_mm =
-            ((e.x as f64 - prev.0 as f64).hypot(e.y as f64 - prev.1 as f64)) / UNITS_PER_MM;
+        // Integer units: the sum of squares is exact, so sqrt is hypot
+        // (and far cheaper than libm's).
+        let (dx, dy) = (e.x as f64 - prev.0 as f64, e.y as f64 - prev.1 as f64);
+        let len_mm = (dx * dx + dy * dy).sqrt() / UNITS_PER_MM;
         if e.kind != NeedleKind::Jump {
             close_run(&mut r, &mut run_records, stitched, trim_jumps);
         }
@@ -156,7 +209,10 @@ pub fn report_design(
                     r.shortest_stitch_mm =
                         Some(r.shortest_stitch_mm.map_or(len_mm, |s: f64| s.min(len_mm)));
                     let checked = match design {
-                        Some(d) => (d[i].x - d[i - 1].x).hypot(d[i].y - d[i - 1].y),
+                        Some(d) => {
+                            let (dx, dy) = (d[i].x - d[i - 1].x, d[i].y - d[i - 1].y);
+                            (dx * dx + dy * dy).sqrt()
+                        }
                         None => len_mm,
                     };
                     if checked > longest_checked {
@@ -210,42 +266,6 @@ pub fn report_design(
             limit_mm: limits.min_stitch_mm,
         });
     }
-    let (count, at) = max_penetrations(events, limits.hole_radius_mm);
-    r.max_penetrations = count;
-    r.max_penetrations_at_mm = at.map(|(x, y)| (x as f64 / UNITS_PER_MM, y as f64 / UNITS_PER_MM));
-    if count > limits.max_penetrations {
-        let (x_mm, y_mm) = r.max_penetrations_at_mm.unwrap_or((0.0, 0.0));
-        r.violations.push(Violation::TooManyPenetrations {
-            count,
-            limit: limits.max_penetrations,
-            radius_mm: limits.hole_radius_mm,
-            x_mm,
-            y_mm,
-        });
-    }
-    let [bx0, by0, bx1, by1] = r.bounds_mm;
-    let (hw, hh) = (0.5 * limits.hoop_width_mm, 0.5 * limits.hoop_height_mm);
-    // A small tolerance: rounding to 0.1 mm must not push a design that was
-    // planned edge to edge out of the hoop.
-    let eps = 0.5 / UNITS_PER_MM;
-    if !events.is_empty() && (bx0 < -hw - eps || bx1 > hw + eps) {
-        r.fits_hoop = false;
-        r.violations.push(Violation::OutsideHoop {
-            field: "hoop_width_mm",
-            min_mm: bx0,
-            max_mm: bx1,
-            half_mm: hw,
-        });
-    }
-    if !events.is_empty() && (by0 < -hh - eps || by1 > hh + eps) {
-        r.fits_hoop = false;
-        r.violations.push(Violation::OutsideHoop {
-            field: "hoop_height_mm",
-            min_mm: by0,
-            max_mm: by1,
-            half_mm: hh,
-        });
-    }
     r
 }
 
@@ -257,14 +277,103 @@ fn close_run(r: &mut SafetyReport, run_records: &mut usize, stitched: bool, trim
 }
 
 /// Most stitch positions within `radius_mm` of one stitch position
-/// (itself included), and that position. Grid hashing with cells of the
-/// radius: each point is compared with the 3 × 3 cells around it. Equal
-/// positions are merged first (a hole sewn n times is one entry of weight
-/// n); the entries are sorted by cell, so for each of the three neighbouring
-/// columns the cells (row − 1 ..= row + 1) form one contiguous run whose
-/// bounds only move forward as the sweep advances: linear apart from the
-/// sort, a million stitches in a few milliseconds.
+/// (itself included), and that position. Ties go to the position first in
+/// (cell, position) order, cells of the radius, whichever method counts.
+///
+/// Positions are integer machine units, so where the stitches' bounding box
+/// is small enough (always for a hoop-sized design in 0.1 mm units) the
+/// count is exact integer geometry on a dense grid: per-row prefix sums of
+/// the penetrations, and for each stitch one difference per row of the
+/// disc (2⌊r⌋ + 1 rows): linear, no sort, a million stitches in a few
+/// milliseconds. Sparse boxes (a few stitches across a huge hoop) fall back
+/// to [`max_penetrations_sweep`].
 fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i32, i32)>) {
+    let r = radius_mm * UNITS_PER_MM;
+    let r2 = r * r;
+    let mut stitches = events.iter().filter(|e| e.kind == NeedleKind::Stitch);
+    let Some(first) = stitches.next() else {
+        return (0, None);
+    };
+    let (mut x0, mut y0, mut x1, mut y1) = (first.x, first.y, first.x, first.y);
+    let mut n = 1usize;
+    for e in stitches {
+        x0 = x0.min(e.x);
+        y0 = y0.min(e.y);
+        x1 = x1.max(e.x);
+        y1 = y1.max(e.y);
+        n += 1;
+    }
+    let reach = r.floor() as i64;
+    let width = (x1 as i64 - x0 as i64) + 1 + 2 * reach;
+    let height = (y1 as i64 - y0 as i64) + 1 + 2 * reach;
+    // One u32 per cell: 16 MiB at most, or 4 cells per stitch.
+    let cap = (1i64 << 22).max(4 * n as i64);
+    if (width + 1).saturating_mul(height) > cap {
+        return max_penetrations_sweep(events, radius_mm);
+    }
+    let stride = (width + 1) as usize;
+    // prefix[row * stride + c] = penetrations in columns < c of that row.
+    let mut prefix = vec![0u32; stride * height as usize];
+    let col = |x: i32| (x as i64 - x0 as i64 + reach) as usize;
+    let row = |y: i32| (y as i64 - y0 as i64 + reach) as usize;
+    for e in events.iter().filter(|e| e.kind == NeedleKind::Stitch) {
+        prefix[row(e.y) * stride + col(e.x) + 1] += 1;
+    }
+    for line in prefix.chunks_exact_mut(stride) {
+        for c in 1..stride {
+            line[c] += line[c - 1];
+        }
+    }
+    // Half-width of the disc on each row offset: the largest w with
+    // w² + dy² ≤ r², exactly the all-pairs test on integer offsets.
+    let half: Vec<usize> = (0..=reach)
+        .map(|dy| {
+            let mut w = 0i64;
+            while ((w + 1) * (w + 1) + dy * dy) as f64 <= r2 {
+                w += 1;
+            }
+            w as usize
+        })
+        .collect();
+    let cell = r.max(1.0);
+    let order = |p: (i32, i32)| {
+        (
+            (p.0 as f64 / cell).floor() as i64,
+            (p.1 as f64 / cell).floor() as i64,
+            p,
+        )
+    };
+    let mut best = (0u32, None::<(i32, i32)>);
+    for e in events.iter().filter(|e| e.kind == NeedleKind::Stitch) {
+        let (c, rw) = (col(e.x), row(e.y));
+        let mut count = 0u32;
+        for (dy, &w) in half.iter().enumerate() {
+            count += prefix[(rw + dy) * stride + c + w + 1] - prefix[(rw + dy) * stride + c - w];
+            if dy > 0 {
+                count +=
+                    prefix[(rw - dy) * stride + c + w + 1] - prefix[(rw - dy) * stride + c - w];
+            }
+        }
+        let p = (e.x, e.y);
+        let better = match best.1 {
+            None => true,
+            Some(q) => count > best.0 || (count == best.0 && order(p) < order(q)),
+        };
+        if better {
+            best = (count, Some(p));
+        }
+    }
+    best
+}
+
+/// [`max_penetrations`] for any spread of positions: grid hashing with cells
+/// of the radius, each point compared with the 3 × 3 cells around it.
+/// Equal positions are merged first (a hole sewn n times is one entry of
+/// weight n); the entries are sorted by cell, so for each of the three
+/// neighbouring columns the cells (row − 1 ..= row + 1) form one contiguous
+/// run whose bounds only move forward as the sweep advances: linear apart
+/// from the sort.
+fn max_penetrations_sweep(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i32, i32)>) {
     let r = radius_mm * UNITS_PER_MM;
     let r2 = r * r;
     let cell = r.max(1.0);
@@ -418,7 +527,29 @@ mod tests {
             assert_eq!(count, brute, "trial {trial}");
             let at = at.unwrap();
             assert!(events.iter().any(|e| (e.x, e.y) == at));
+            // The dense grid and the sorted sweep agree, ties included.
+            assert_eq!(
+                max_penetrations_sweep(&events, radius_mm),
+                (count, Some(at)),
+                "trial {trial}"
+            );
         }
+    }
+
+    #[test]
+    fn sparse_designs_across_a_huge_box_are_counted_too() {
+        use NeedleKind::*;
+        // 60 000 units square with five stitches: far too sparse for the
+        // dense grid, so the sweep answers; two stitches 0.3 mm apart.
+        let events = [
+            ev(Stitch, -30_000, -30_000),
+            ev(Stitch, 30_000, 30_000),
+            ev(Stitch, 30_003, 30_000),
+            ev(Stitch, 0, 0),
+            ev(Jump, 5, 5),
+        ];
+        assert_eq!(max_penetrations(&events, 0.3), (2, Some((30_000, 30_000))));
+        assert_eq!(max_penetrations(&[ev(Jump, 1, 1)], 0.3), (0, None));
     }
 
     #[test]
