@@ -87,6 +87,7 @@ impl MachineFrame {
     }
 
     /// Library mm → machine units (0.1 mm, +y up), rounded to the nearest unit.
+    #[inline]
     pub fn to_machine_f64(&self, x: f64, y: f64) -> (f64, f64) {
         (
             round_half_away((x - self.origin_x_mm) * UNITS_PER_MM),
@@ -122,13 +123,9 @@ fn round_half_away(x: f64) -> f64 {
     }
     let t = x as i64 as f64; // exact truncation in this range
     let d = x - t; // exact: both are within one unit of each other
-    if d >= 0.5 {
-        t + 1.0
-    } else if d <= -0.5 {
-        t - 1.0
-    } else {
-        t.copysign(x) // −0.3 rounds to −0, as std's does
-    }
+    // Branch-free: the fractions of a stitch path are random, so a branch
+    // here mispredicts half the time. copysign keeps −0.3 → −0 as std.
+    (t + (f64::from(u8::from(d >= 0.5)) - f64::from(u8::from(d <= -0.5)))).copysign(x)
 }
 
 /// Intermediate and final points of a move from `from` to `to` in equal

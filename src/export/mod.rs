@@ -262,36 +262,52 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
     if events.is_empty() {
         return Err(ExportError::Empty);
     }
-    for (index, e) in events.iter().enumerate() {
-        for (field, value) in [("x", e.x), ("y", e.y)] {
-            if !value.is_finite() {
-                return Err(ExportError::NonFinite {
-                    index,
-                    field,
-                    value,
-                });
+    if !events.iter().all(|e| e.x.is_finite() & e.y.is_finite()) {
+        for (index, e) in events.iter().enumerate() {
+            for (field, value) in [("x", e.x), ("y", e.y)] {
+                if !value.is_finite() {
+                    return Err(ExportError::NonFinite {
+                        index,
+                        field,
+                        value,
+                    });
+                }
             }
         }
     }
     let frame = MachineFrame::for_events(cfg.placement, events);
     let limit = frame::MAX_ABS_UNITS as f64;
-    let mut machine = Vec::with_capacity(events.len());
-    for (index, e) in events.iter().enumerate() {
+    let convert = |e: &NeedleEvent| {
         let (x, y) = frame.to_machine_f64(e.x, e.y);
-        if x.abs() > limit || y.abs() > limit {
-            return Err(ExportError::OutOfRange {
-                index,
-                x_mm: x / frame::UNITS_PER_MM,
-                y_mm: y / frame::UNITS_PER_MM,
-                limit_mm: limit / frame::UNITS_PER_MM,
-            });
-        }
-        machine.push(MachineEvent {
+        (x.abs() <= limit && y.abs() <= limit).then_some(MachineEvent {
             kind: e.kind,
             x: x as i32,
             y: y as i32,
+        })
+    };
+    let machine: Option<Vec<MachineEvent>> = {
+        use rayon::prelude::*;
+        events
+            .par_iter()
+            .with_min_len(1 << 14)
+            .map(convert)
+            .collect()
+    };
+    let Some(machine) = machine else {
+        // Name the first event out of range, whichever thread saw one.
+        let (index, e) = events
+            .iter()
+            .enumerate()
+            .find(|(_, e)| convert(e).is_none())
+            .expect("some event is out of range");
+        let (x, y) = frame.to_machine_f64(e.x, e.y);
+        return Err(ExportError::OutOfRange {
+            index,
+            x_mm: x / frame::UNITS_PER_MM,
+            y_mm: y / frame::UNITS_PER_MM,
+            limit_mm: limit / frame::UNITS_PER_MM,
         });
-    }
+    };
     Ok(Prepared { machine, frame })
 }
 
