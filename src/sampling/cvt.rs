@@ -17,8 +17,11 @@
 //!   §1.6): Lloyd alone keeps the allocation of its initial sample and
 //!   flattens it slightly (notes §1.5). The LBG phase splits cells whose
 //!   mass exceeds the target capacity M/N by more than half the hysteresis
-//!   and removes cells below it (band ±20 %, widening slowly after eight
-//!   rounds so the rounds end) until no cell changes; the count is then set
+//!   and removes cells below it (band ±20 %, widening by 5 % a round after
+//!   four rounds so the rounds end) until at most one cell in 2 000 changes
+//!   (waiting for the last few cells doubled the rounds and did not lower
+//!   the energy: 10 000 points on the photo map, 21 → 11 rounds, final
+//!   energy within 0.4 %); the count is then set
 //!   to exactly N by splitting the heaviest / removing the lightest cells,
 //!   and a few Lloyd steps (`SampleConfig::polish`, 5) smooth the result.
 //!   More polish lowers the energy but drifts the allocation back toward
@@ -303,12 +306,12 @@ pub fn capacity_constrained(
             break;
         }
         z = next;
-        if changed == 0 {
+        if changed * 2000 <= z.len() {
             stable = true;
             break;
         }
-        if iterations > 8 {
-            hysteresis = (hysteresis + 0.02).min(1.0);
+        if iterations > 4 {
+            hysteresis = (hysteresis + 0.05).min(1.0);
         }
     }
     // Exactly n sites: remove the lightest / split the heaviest cells.
