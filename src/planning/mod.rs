@@ -369,6 +369,8 @@ pub fn plan_stitches(
                     boundaries: &boundaries,
                     start,
                     max_stitch: lim.max_stitch_mm,
+                    kicks: tsp::default_kicks(n),
+                    seed: cfg.seed,
                 },
                 cancel,
             )?;

@@ -19,6 +19,7 @@ use super::cost::{CostKind, CostModel};
 use super::graph::Neighbours;
 use super::spatial::Grid;
 use super::{EdgeKind, PlanEdge, PlanningError};
+use rand::{Rng, SeedableRng};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -36,6 +37,11 @@ pub struct TspInput<'a> {
     pub boundaries: &'a Boundaries,
     pub start: usize,
     pub max_stitch: f64,
+    /// Double-bridge kicks of the iterated local search (0: plain local
+    /// search); [`default_kicks`] is what the pipeline uses.
+    pub kicks: usize,
+    /// Seed of the kicks' positions.
+    pub seed: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -47,7 +53,11 @@ pub struct TspOutput {
     /// Cycle cost after the greedy step and after local search.
     pub greedy_cost: f64,
     pub final_cost: f64,
+    /// Improving 2-opt / Or-opt moves kept (those of rejected kicks are
+    /// rolled back and not counted).
     pub moves: usize,
+    /// Kicks whose local search ended below the cost before the kick.
+    pub kicks_accepted: usize,
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -109,6 +119,11 @@ pub fn greedy(inp: &TspInput, cancel: &AtomicBool) -> Result<Vec<usize>, Plannin
 struct Tour {
     t: Vec<u32>,
     pos: Vec<u32>,
+    /// (position, previous occupant) of every write while `logging`, so
+    /// that a rejected kick and its local search can be rolled back in time
+    /// proportional to what they changed, not to N.
+    log: Vec<(u32, u32)>,
+    logging: bool,
 }
 
 impl Tour {
@@ -120,6 +135,8 @@ impl Tour {
         Tour {
             t: order.iter().map(|&c| c as u32).collect(),
             pos,
+            log: Vec::new(),
+            logging: false,
         }
     }
     fn n(&self) -> usize {
@@ -136,6 +153,29 @@ impl Tour {
     fn step(&self, x: usize, fwd: bool) -> usize {
         if fwd { self.next(x) } else { self.prev(x) }
     }
+    fn at(&self, p: usize) -> usize {
+        self.t[p % self.n()] as usize
+    }
+    fn put(&mut self, p: usize, c: u32) {
+        if self.logging {
+            self.log.push((p as u32, self.t[p]));
+        }
+        self.t[p] = c;
+        self.pos[c as usize] = p as u32;
+    }
+    /// Roll back every logged write, newest first.
+    fn undo(&mut self) {
+        while let Some((p, c)) = self.log.pop() {
+            self.t[p as usize] = c;
+            self.pos[c as usize] = p;
+        }
+    }
+    /// Elements that `reverse(i, j)` moves.
+    fn reverse_cost(&self, i: usize, j: usize) -> usize {
+        let n = self.n();
+        let len = (j + n - i) % n + 1;
+        len.min(n - len)
+    }
     /// Reverse the path from position i forward to position j (inclusive),
     /// or the complementary path when that is shorter (same cycle).
     fn reverse(&mut self, i: usize, j: usize) {
@@ -147,11 +187,19 @@ impl Tour {
             (i, j, len)
         };
         for _ in 0..len / 2 {
-            self.t.swap(a, b);
-            self.pos[self.t[a] as usize] = a as u32;
-            self.pos[self.t[b] as usize] = b as u32;
+            let (x, y) = (self.t[a], self.t[b]);
+            self.put(a, y);
+            self.put(b, x);
             a = if a + 1 == n { 0 } else { a + 1 };
             b = if b == 0 { n - 1 } else { b - 1 };
+        }
+    }
+    /// Elements that `two_opt(x, y, z, w)` moves.
+    fn two_opt_cost(&self, x: usize, y: usize, z: usize) -> usize {
+        if self.next(x) == y {
+            self.reverse_cost(self.pos[y] as usize, self.pos[z] as usize)
+        } else {
+            self.reverse_cost(self.pos[z] as usize, self.pos[y] as usize)
         }
     }
     /// Replace edges (x, y), (z, w) by (x, z), (y, w), where y follows x and
@@ -164,6 +212,36 @@ impl Tour {
             debug_assert_eq!(self.prev(x), y);
             debug_assert_eq!(self.prev(z), w);
             self.reverse(self.pos[z] as usize, self.pos[y] as usize);
+        }
+    }
+    /// The eight endpoints of a double bridge after position `p`: segments
+    /// X, Y, Z of `l[0]`, `l[1]`, `l[2]` points, in the order
+    /// a, x0, x1, y0, y1, z0, z1, f (a before X, f after Z).
+    fn bridge_ends(&self, p: usize, l: [usize; 3]) -> [usize; 8] {
+        let m = l[0] + l[1] + l[2];
+        [
+            self.at(p),
+            self.at(p + 1),
+            self.at(p + l[0]),
+            self.at(p + l[0] + 1),
+            self.at(p + l[0] + l[1]),
+            self.at(p + l[0] + l[1] + 1),
+            self.at(p + m),
+            self.at(p + m + 1),
+        ]
+    }
+    /// Double bridge: … a X Y Z f …  →  … a Z Y X f … (no segment reversed;
+    /// all four junctions replaced, a move no sequence of improving 2-opt
+    /// and Or-opt moves undoes easily). Needs l[0] + l[1] + l[2] + 2 ≤ N.
+    fn double_bridge(&mut self, p: usize, l: [usize; 3], buf: &mut Vec<u32>) {
+        let m = l[0] + l[1] + l[2];
+        buf.clear();
+        buf.extend((1..=m).map(|k| self.at(p + k) as u32));
+        let (x, rest) = buf.split_at(l[0]);
+        let (y, z) = rest.split_at(l[1]);
+        let n = self.n();
+        for (k, &c) in z.iter().chain(y).chain(x).enumerate() {
+            self.put((p + 1 + k) % n, c);
         }
     }
 }
@@ -249,32 +327,57 @@ impl Local<'_> {
 
 const EPS: f64 = 1e-10;
 
-/// 2-opt and Or-opt (segments of 1–3 points, both orientations) until no
-/// move improves. Returns the number of moves applied.
+/// The local search's work queue (points whose surroundings changed), kept
+/// between calls so that the iterated search does not allocate per kick.
+struct Work {
+    queue: VecDeque<u32>,
+    queued: Vec<bool>,
+}
+
+impl Work {
+    fn new(n: usize) -> Work {
+        Work {
+            queue: VecDeque::new(),
+            queued: vec![false; n],
+        }
+    }
+}
+
+fn push(q: &mut VecDeque<u32>, queued: &mut [bool], xs: &[usize]) {
+    for &x in xs {
+        if !queued[x] {
+            queued[x] = true;
+            q.push_back(x as u32);
+        }
+    }
+}
+
+/// 2-opt and Or-opt (segments of 1–3 points, both orientations) from the
+/// `seeds` until no move improves, skipping moves that would move more than
+/// `max_rev` array elements. Returns the number of moves applied and the sum
+/// of their cost changes (≤ 0).
 fn local_search(
     tour: &mut Tour,
     lc: &Local,
     near: &[Vec<u32>],
     metric: bool,
+    work: &mut Work,
+    seeds: &[usize],
+    max_rev: usize,
     cancel: &AtomicBool,
-) -> Result<usize, PlanningError> {
+) -> Result<(usize, f64), PlanningError> {
     let n = tour.n();
     if n < 5 {
-        return Ok(0);
+        return Ok((0, 0.0));
     }
     let pts = lc.pts;
-    let mut queue: VecDeque<u32> = tour.t.iter().copied().collect();
-    let mut queued = vec![true; n];
+    let Work { queue, queued } = work;
+    let queue: &mut VecDeque<u32> = queue;
+    let queued: &mut [bool] = queued;
+    push(queue, queued, seeds);
     let mut moves = 0usize;
+    let mut change = 0.0;
     let mut steps = 0usize;
-    let push = |q: &mut VecDeque<u32>, queued: &mut [bool], xs: &[usize]| {
-        for &x in xs {
-            if !queued[x] {
-                queued[x] = true;
-                q.push_back(x as u32);
-            }
-        }
-    };
     while let Some(a) = queue.pop_front() {
         let a = a as usize;
         queued[a] = false;
@@ -297,17 +400,18 @@ fn local_search(
                     continue;
                 }
                 let delta = lc.delta(tour, &[(a, b), (c, d)], &[(a, c), (b, d)]);
-                if delta < -EPS {
+                if delta < -EPS && tour.two_opt_cost(a, b, c) <= max_rev {
                     tour.two_opt(a, b, c, d);
                     moves += 1;
-                    push(&mut queue, &mut queued, &[a, b, c, d]);
+                    change += delta;
+                    push(queue, queued, &[a, b, c, d]);
                     improved = true;
                     break 'two;
                 }
             }
         }
         if improved {
-            push(&mut queue, &mut queued, &[a]);
+            push(queue, queued, &[a]);
             continue;
         }
         // Or-opt: move the segment s1..s2 (1–3 points starting at a) between
@@ -370,10 +474,11 @@ fn local_search(
                             let (at_g, at_h) = if c == g { (end, other) } else { (other, end) };
                             let added = [(p, nx), (g, at_g), (at_h, h)];
                             let delta = lc.delta(tour, &removed, &added);
-                            if delta < -EPS {
+                            if delta < -EPS && tour.two_opt_cost(p, s1, g) <= max_rev {
                                 apply_or(tour, p, s1, s2, nx, g, h, at_g == s1, k == 1);
                                 moves += 1;
-                                push(&mut queue, &mut queued, &[p, s1, s2, nx, g, h]);
+                                change += delta;
+                                push(queue, queued, &[p, s1, s2, nx, g, h]);
                                 improved = true;
                                 break 'or;
                             }
@@ -383,10 +488,88 @@ fn local_search(
             }
         }
         if improved {
-            push(&mut queue, &mut queued, &[a]);
+            push(queue, queued, &[a]);
         }
     }
-    Ok(moves)
+    Ok((moves, change))
+}
+
+/// Kicks per point of the pipeline's iterated local search: enough for most
+/// of what the kicks give on uniform points (BENCHMARKS.md, "Planning").
+pub const KICKS_PER_POINT: usize = 5;
+
+/// Longest segment of a kick, in points. Short segments keep a kick local
+/// (consecutive tour points are near each other), so its local search
+/// touches few points.
+const KICK_SEGMENT: usize = 30;
+
+/// Array elements a move of the iterated phase may shift; a local kick
+/// rarely needs more, and the cap keeps one kick cheap whatever N is.
+const KICK_MAX_REVERSE: usize = 1000;
+
+pub fn default_kicks(n: usize) -> usize {
+    KICKS_PER_POINT * n
+}
+
+/// Iterated local search: a random double bridge of short segments, then
+/// the local search from its eight endpoints; kept when the cycle got
+/// cheaper, else rolled back. Returns (moves kept, kicks kept, cost change).
+#[allow(clippy::too_many_arguments)]
+fn iterated(
+    tour: &mut Tour,
+    lc: &Local,
+    near: &[Vec<u32>],
+    metric: bool,
+    work: &mut Work,
+    kicks: usize,
+    seed: u64,
+    cancel: &AtomicBool,
+) -> Result<(usize, usize, f64), PlanningError> {
+    let n = tour.n();
+    if n < 8 || kicks == 0 {
+        return Ok((0, 0, 0.0));
+    }
+    let lmax = KICK_SEGMENT.min((n - 2) / 3);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut buf = Vec::new();
+    let (mut moves, mut kept, mut change) = (0usize, 0usize, 0.0);
+    tour.logging = true;
+    for k in 0..kicks {
+        if k.is_multiple_of(256) && cancel.load(Ordering::Relaxed) {
+            tour.logging = false;
+            tour.log.clear();
+            return Err(PlanningError::Cancelled);
+        }
+        let p = rng.random_range(0..n);
+        let l = [
+            rng.random_range(1..=lmax),
+            rng.random_range(1..=lmax),
+            rng.random_range(1..=lmax),
+        ];
+        let e = tour.bridge_ends(p, l);
+        let [a, x0, x1, y0, y1, z0, z1, f] = e;
+        let kick = lc.delta(
+            tour,
+            &[(a, x0), (x1, y0), (y1, z0), (z1, f)],
+            &[(a, z0), (z1, y0), (y1, x0), (x1, f)],
+        );
+        if !kick.is_finite() {
+            continue;
+        }
+        tour.log.clear();
+        tour.double_bridge(p, l, &mut buf);
+        let (m, d) = local_search(tour, lc, near, metric, work, &e, KICK_MAX_REVERSE, cancel)?;
+        if kick + d < -EPS {
+            moves += m;
+            kept += 1;
+            change += kick + d;
+        } else {
+            tour.undo();
+        }
+    }
+    tour.logging = false;
+    tour.log.clear();
+    Ok((moves, kept, change))
 }
 
 /// Move segment s1..s2 (between p and nx) between g and h, where
@@ -457,7 +640,22 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
     };
     let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     let metric = inp.cost.kind == CostKind::Length;
-    let moves = local_search(&mut tour, &lc, inp.near, metric, cancel)?;
+    let mut work = Work::new(n);
+    let all: Vec<usize> = order.clone();
+    let (mut moves, _) = local_search(
+        &mut tour,
+        &lc,
+        inp.near,
+        metric,
+        &mut work,
+        &all,
+        usize::MAX,
+        cancel,
+    )?;
+    let (m, kicks_accepted, _) = iterated(
+        &mut tour, &lc, inp.near, metric, &mut work, inp.kicks, inp.seed, cancel,
+    )?;
+    moves += m;
     let final_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     // Cut the cycle at its worst edge: a boundary-touching one first, then
     // the longest.
@@ -494,13 +692,13 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
         greedy_cost,
         final_cost,
         moves,
+        kicks_accepted,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
 
     fn random(n: usize, seed: u64, side: f64) -> Vec<[f64; 2]> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -591,7 +789,277 @@ mod tests {
                     );
                 }
                 assert!((lc.total(&tour) - before - delta).abs() < 1e-9);
+                // Double bridge of random short segments.
+                let l = [
+                    rng.random_range(1..=5usize),
+                    rng.random_range(1..=5usize),
+                    rng.random_range(1..=5usize),
+                ];
+                let p = rng.random_range(0..n);
+                let [a, x0, x1, y0, y1, z0, z1, f] = tour.bridge_ends(p, l);
+                let removed = [(a, x0), (x1, y0), (y1, z0), (z1, f)];
+                let added = [(a, z0), (z1, y0), (y1, x0), (x1, f)];
+                let before = lc.total(&tour);
+                let delta = lc.delta(&tour, &removed, &added);
+                tour.double_bridge(p, l, &mut Vec::new());
+                let e = edges_of(&tour);
+                for (x, y) in added {
+                    assert!(e.contains(&(x.min(y), x.max(y))), "bridge missing {x}-{y}");
+                }
+                assert!((lc.total(&tour) - before - delta).abs() < 1e-9);
             }
+        }
+    }
+
+    fn input<'a>(
+        pts: &'a [[f64; 2]],
+        grid: &'a Grid,
+        nb: &'a Neighbours,
+        near: &'a [Vec<u32>],
+        cm: &'a CostModel,
+        none: &'a Boundaries,
+        kicks: usize,
+        seed: u64,
+    ) -> TspInput<'a> {
+        TspInput {
+            points: pts,
+            grid,
+            nb,
+            near,
+            cost: cm,
+            boundaries: none,
+            start: 0,
+            max_stitch: 12.1,
+            kicks,
+            seed,
+        }
+    }
+
+    /// Plan with every pair a candidate (small instances).
+    fn plan_small(pts: &[[f64; 2]], kind: CostKind, kicks: usize, seed: u64) -> TspOutput {
+        let n = pts.len();
+        let grid = Grid::new(pts, 2.0);
+        let none = Boundaries::default();
+        let nb = super::super::graph::neighbours(pts, &grid, 1e3, n, &none);
+        let near = near_lists(pts, &grid, n, 1e3, &none);
+        let cm = model(kind, n, 0.3);
+        plan_tsp(
+            &input(pts, &grid, &nb, &near, &cm, &none, kicks, seed),
+            &AtomicBool::new(false),
+        )
+        .unwrap()
+    }
+
+    fn cycle_length(pts: &[[f64; 2]], order: &[usize]) -> f64 {
+        (0..order.len())
+            .map(|i| dist(pts[order[i]], pts[order[(i + 1) % order.len()]]))
+            .sum()
+    }
+
+    /// Held–Karp dynamic programme: the optimal cycle length, O(2ⁿ n²).
+    fn held_karp(pts: &[[f64; 2]]) -> f64 {
+        let n = pts.len();
+        let full = 1usize << (n - 1);
+        // best[S][j]: shortest path from point n-1 through set S (of the
+        // first n-1 points) ending at j ∈ S.
+        let mut best = vec![f64::INFINITY; full * (n - 1)];
+        for j in 0..n - 1 {
+            best[(1 << j) * (n - 1) + j] = dist(pts[n - 1], pts[j]);
+        }
+        for set in 1..full {
+            for j in 0..n - 1 {
+                let v = best[set * (n - 1) + j];
+                if set & (1 << j) == 0 || !v.is_finite() {
+                    continue;
+                }
+                for k in 0..n - 1 {
+                    if set & (1 << k) == 0 {
+                        let s2 = set | (1 << k);
+                        let c = v + dist(pts[j], pts[k]);
+                        if c < best[s2 * (n - 1) + k] {
+                            best[s2 * (n - 1) + k] = c;
+                        }
+                    }
+                }
+            }
+        }
+        (0..n - 1)
+            .map(|j| best[(full - 1) * (n - 1) + j] + dist(pts[j], pts[n - 1]))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn small_length_tours_are_optimal() {
+        for seed in 0..12 {
+            let pts = random(11, 100 + seed, 50.0);
+            let opt = held_karp(&pts);
+            let out = plan_small(&pts, CostKind::Length, 300, seed);
+            let mut sorted = out.order.clone();
+            sorted.sort();
+            assert_eq!(sorted, (0..pts.len()).collect::<Vec<_>>());
+            let got = cycle_length(&pts, &out.order);
+            assert!((got - out.final_cost).abs() < 1e-9);
+            assert!(
+                got <= opt * (1.0 + 1e-12),
+                "seed {seed}: {got} vs optimum {opt}"
+            );
+        }
+    }
+
+    #[test]
+    fn points_on_a_circle_are_toured_in_angular_order() {
+        // Points in convex position: the only optimal tour is the polygon,
+        // of perimeter 2·n·R·sin(π/n).
+        let n = 300;
+        let r = 30.0;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut angles: Vec<f64> = (0..n)
+            .map(|k| 2.0 * std::f64::consts::PI * (k as f64 + 0.3 * rng.random::<f64>()) / n as f64)
+            .collect();
+        // Shuffle so that input order says nothing about the tour.
+        for i in (1..n).rev() {
+            angles.swap(i, rng.random_range(0..=i));
+        }
+        let pts: Vec<[f64; 2]> = angles
+            .iter()
+            .map(|a| [50.0 + r * a.cos(), 50.0 + r * a.sin()])
+            .collect();
+        let grid = Grid::new(&pts, 2.0);
+        let none = Boundaries::default();
+        let nb = super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none);
+        let near = near_lists(&pts, &grid, 10, 20.0, &none);
+        let cm = model(CostKind::Length, n, 0.0);
+        let out = plan_tsp(
+            &input(&pts, &grid, &nb, &near, &cm, &none, default_kicks(n), 1),
+            &AtomicBool::new(false),
+        )
+        .unwrap();
+        let mut by_angle: Vec<usize> = (0..n).collect();
+        by_angle.sort_by(|&i, &j| angles[i].total_cmp(&angles[j]));
+        let polygon = cycle_length(&pts, &by_angle);
+        assert!(polygon < 2.0 * n as f64 * r * (std::f64::consts::PI / n as f64).sin() + 1e-9);
+        assert!(
+            (out.final_cost - polygon).abs() < 1e-9 * polygon,
+            "{} vs {polygon}",
+            out.final_cost
+        );
+        // The path is the polygon cut once: consecutive in angle, one way.
+        let rank: Vec<usize> = {
+            let mut r = vec![0; n];
+            for (k, &i) in by_angle.iter().enumerate() {
+                r[i] = k;
+            }
+            r
+        };
+        let steps: Vec<usize> = out
+            .order
+            .windows(2)
+            .map(|w| (rank[w[1]] + n - rank[w[0]]) % n)
+            .collect();
+        assert!(steps.iter().all(|&s| s == 1) || steps.iter().all(|&s| s == n - 1));
+    }
+
+    #[test]
+    fn local_search_and_kicks_never_raise_the_cost() {
+        let n = 500;
+        let pts = random(n, 21, 40.0);
+        let grid = Grid::new(&pts, 2.0);
+        let none = Boundaries::default();
+        let near = near_lists(&pts, &grid, 10, 20.0, &none);
+        for (kind, om) in [(CostKind::Length, 0.0), (CostKind::Thesis, 0.4)] {
+            let cm = model(kind, n, om);
+            let lc = Local {
+                pts: &pts,
+                cost: &cm,
+                boundaries: &none,
+            };
+            // A random start, far from any local optimum.
+            let mut order: Vec<usize> = (0..n).collect();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+            for i in (1..n).rev() {
+                order.swap(i, rng.random_range(0..=i));
+            }
+            let mut tour = Tour::new(&order, n);
+            let metric = kind == CostKind::Length;
+            let mut work = Work::new(n);
+            let c0 = lc.total(&tour);
+            let cancel = AtomicBool::new(false);
+            let (moves, change) = local_search(
+                &mut tour,
+                &lc,
+                &near,
+                metric,
+                &mut work,
+                &order,
+                usize::MAX,
+                &cancel,
+            )
+            .unwrap();
+            let c1 = lc.total(&tour);
+            assert!(moves > 0 && change < 0.0);
+            assert!((c1 - c0 - change).abs() < 1e-6 * c0.abs(), "{kind:?}");
+            let (_, kept, change) =
+                iterated(&mut tour, &lc, &near, metric, &mut work, 2000, 5, &cancel).unwrap();
+            let c2 = lc.total(&tour);
+            assert!(kept > 0 && change < 0.0, "{kind:?}: no kick kept");
+            assert!((c2 - c1 - change).abs() < 1e-6 * c1.abs(), "{kind:?}");
+            let mut sorted = tour.t.clone();
+            sorted.sort();
+            assert_eq!(sorted, (0..n as u32).collect::<Vec<_>>());
+            for (i, &c) in tour.t.iter().enumerate() {
+                assert_eq!(tour.pos[c as usize] as usize, i);
+            }
+        }
+    }
+
+    #[test]
+    fn rejected_kicks_roll_back_exactly() {
+        let n = 200;
+        let pts = random(n, 8, 30.0);
+        let order: Vec<usize> = (0..n).collect();
+        let mut tour = Tour::new(&order, n);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        for _ in 0..50 {
+            let (t0, p0) = (tour.t.clone(), tour.pos.clone());
+            tour.logging = true;
+            tour.double_bridge(rng.random_range(0..n), [3, 7, 2], &mut Vec::new());
+            let (i, j) = (rng.random_range(0..n), rng.random_range(0..n));
+            tour.reverse(i, j);
+            assert_ne!(tour.t, t0);
+            tour.undo();
+            tour.logging = false;
+            assert_eq!((tour.t.clone(), tour.pos.clone()), (t0, p0));
+        }
+        assert_eq!(pts.len(), n);
+    }
+
+    #[test]
+    fn same_seed_same_tour_and_thesis_tours_are_permutations() {
+        let pts = random(800, 13, 40.0);
+        let n = pts.len();
+        let grid = Grid::new(&pts, 2.0);
+        let none = Boundaries::default();
+        let nb = super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none);
+        let near = near_lists(&pts, &grid, 10, 20.0, &none);
+        for kind in [CostKind::Length, CostKind::Thesis] {
+            let cm = model(kind, n, 0.4);
+            let run = |kicks, seed| {
+                plan_tsp(
+                    &input(&pts, &grid, &nb, &near, &cm, &none, kicks, seed),
+                    &AtomicBool::new(false),
+                )
+                .unwrap()
+            };
+            let (a, b, plain) = (run(4000, 1), run(4000, 1), run(0, 1));
+            assert_eq!(a.order, b.order);
+            let mut sorted = a.order.clone();
+            sorted.sort();
+            assert_eq!(sorted, (0..n).collect::<Vec<_>>());
+            assert_eq!(plain.kicks_accepted, 0);
+            assert!(a.kicks_accepted > 0);
+            // Kicks start from the plain local optimum and keep only gains.
+            assert!(a.final_cost < plain.final_cost, "{kind:?}");
+            assert!(plain.final_cost < plain.greedy_cost, "{kind:?}");
         }
     }
 
@@ -617,6 +1085,8 @@ mod tests {
             boundaries: &none,
             start: 0,
             max_stitch: 12.1,
+            kicks: default_kicks(n),
+            seed: 3,
         };
         let out = plan_tsp(&inp, &AtomicBool::new(false)).unwrap();
         let mut sorted = out.order.clone();
