@@ -1,7 +1,11 @@
 //! The TSP planner (thesis §3.1.5): the thesis' greedy construction on the
 //! chosen cost, then 2-opt and Or-opt local search with neighbour lists and
 //! don't-look bits (a work queue of points whose surroundings changed),
-//! never the O(N²) all-pairs loop.
+//! never the O(N²) all-pairs loop; then an iterated local search under a
+//! fixed, seeded budget: a double bridge of short consecutive segments, the
+//! local search from its eight endpoints, kept only if the cycle got
+//! cheaper and otherwise rolled back from a log of the array writes. It is
+//! no Lin–Kernighan (no deeper moves than Or-opt) and gives no bound.
 //!
 //! The tour is optimised as a cycle on the symmetric node cost of
 //! [`CostModel::node`] (for `length` that is exactly the tour length; for
@@ -266,6 +270,12 @@ impl Local<'_> {
     /// Change of the cycle cost when `removed` edges are replaced by
     /// `added` ones (every affected node's two neighbours recomputed).
     fn delta(&self, tour: &Tour, removed: &[(usize, usize)], added: &[(usize, usize)]) -> f64 {
+        if self.cost.kind == CostKind::Length {
+            // Per-edge cost: the node sums below reduce to this, at a
+            // fraction of the work (most of the search's time otherwise).
+            let w = |&(a, b): &(usize, usize)| dist(self.pts[a], self.pts[b]) + self.penalty(a, b);
+            return added.iter().map(w).sum::<f64>() - removed.iter().map(w).sum::<f64>();
+        }
         let mut nodes: [usize; 12] = [usize::MAX; 12];
         let mut k = 0;
         for &(a, b) in removed.iter().chain(added) {
@@ -396,7 +406,7 @@ fn local_search(
                     break;
                 }
                 let d = tour.step(c, fwd);
-                if c == b || d == a {
+                if c == a || c == b || d == a {
                     continue;
                 }
                 let delta = lc.delta(tour, &[(a, b), (c, d)], &[(a, c), (b, d)]);
@@ -494,21 +504,30 @@ fn local_search(
     Ok((moves, change))
 }
 
-/// Kicks per point of the pipeline's iterated local search: enough for most
-/// of what the kicks give on uniform points (BENCHMARKS.md, "Planning").
-pub const KICKS_PER_POINT: usize = 5;
+/// Kicks per point of the pipeline's iterated local search. On the
+/// 10 000-point bench instance one kick per point takes the path from
+/// 1.047 to 1.015 × 0.716·√(N·A), two to 1.012, three to 1.010
+/// (BENCHMARKS.md, "Planning"), each kick costing about as much as the
+/// first.
+pub const KICKS_PER_POINT: usize = 2;
+
+/// Points beyond which the kick budget stops growing: past some 10⁴ points
+/// a kick costs more (longer reversals, fewer cache hits), and the plain
+/// local search already dominates the planner's time there.
+pub const KICKS_MAX_POINTS: usize = 20_000;
 
 /// Longest segment of a kick, in points. Short segments keep a kick local
 /// (consecutive tour points are near each other), so its local search
 /// touches few points.
 const KICK_SEGMENT: usize = 30;
 
-/// Array elements a move of the iterated phase may shift; a local kick
-/// rarely needs more, and the cap keeps one kick cheap whatever N is.
-const KICK_MAX_REVERSE: usize = 1000;
+/// Array elements a move of the iterated phase may shift. A cap of 1 000
+/// cost a quarter of the kicks' gain on 10 000 points (the best repairs
+/// often reverse a long stretch); this one only bounds a kick beyond 10⁵.
+const KICK_MAX_REVERSE: usize = 50_000;
 
 pub fn default_kicks(n: usize) -> usize {
-    KICKS_PER_POINT * n
+    KICKS_PER_POINT * n.min(KICKS_MAX_POINTS)
 }
 
 /// Iterated local search: a random double bridge of short segments, then
@@ -632,20 +651,39 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
             order.len()
         )));
     }
-    let mut tour = Tour::new(&order, n);
+    // Search on the points renumbered in greedy order: points near in the
+    // tour are then near in memory, so the working set of a kick's local
+    // search is a few cache lines rather than scattered over the arrays.
+    let mut inv = vec![0u32; n];
+    for (k, &i) in order.iter().enumerate() {
+        inv[i] = k as u32;
+    }
+    let lpts: Vec<[f64; 2]> = order.iter().map(|&i| pts[i]).collect();
+    let lnear: Vec<Vec<u32>> = order
+        .iter()
+        .map(|&i| inp.near[i].iter().map(|&j| inv[j as usize]).collect())
+        .collect();
+    let lcost = CostModel {
+        kind: inp.cost.kind,
+        ln_alpha: inp.cost.ln_alpha,
+        ln_beta: inp.cost.ln_beta,
+        axis: order.iter().map(|&i| inp.cost.axis[i]).collect(),
+        omega: order.iter().map(|&i| inp.cost.omega[i]).collect(),
+    };
+    let all: Vec<usize> = (0..n).collect();
+    let mut tour = Tour::new(&all, n);
     let lc = Local {
-        pts,
-        cost: inp.cost,
+        pts: &lpts,
+        cost: &lcost,
         boundaries: inp.boundaries,
     };
     let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     let metric = inp.cost.kind == CostKind::Length;
     let mut work = Work::new(n);
-    let all: Vec<usize> = order.clone();
     let (mut moves, _) = local_search(
         &mut tour,
         &lc,
-        inp.near,
+        &lnear,
         metric,
         &mut work,
         &all,
@@ -653,7 +691,7 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
         cancel,
     )?;
     let (m, kicks_accepted, _) = iterated(
-        &mut tour, &lc, inp.near, metric, &mut work, inp.kicks, inp.seed, cancel,
+        &mut tour, &lc, &lnear, metric, &mut work, inp.kicks, inp.seed, cancel,
     )?;
     moves += m;
     let final_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
@@ -663,18 +701,21 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
     let mut worst = (false, f64::NEG_INFINITY);
     for i in 0..n {
         let (a, b) = (tour.t[i] as usize, tour.t[(i + 1) % n] as usize);
-        let key = (lc.penalty(a, b) > 0.0, dist(pts[a], pts[b]));
+        let key = (lc.penalty(a, b) > 0.0, dist(lpts[a], lpts[b]));
         if (key.0, key.1) > (worst.0, worst.1) {
             worst = key;
             cut = i;
         }
     }
-    let order: Vec<usize> = (0..n).map(|k| tour.t[(cut + 1 + k) % n] as usize).collect();
+    let order: Vec<usize> = (0..n)
+        .map(|k| order[tour.t[(cut + 1 + k) % n] as usize])
+        .collect();
     let edges = order
         .windows(2)
         .map(|w| {
             let (a, b) = (w[0], w[1]);
-            let jump = dist(pts[a], pts[b]) > inp.max_stitch || lc.penalty(a, b) > 0.0;
+            let blocked = !inp.boundaries.is_empty() && inp.boundaries.blocks(pts[a], pts[b]);
+            let jump = dist(pts[a], pts[b]) > inp.max_stitch || blocked;
             PlanEdge {
                 from: a,
                 to: b,
