@@ -366,6 +366,7 @@ fn push(q: &mut VecDeque<u32>, queued: &mut [bool], xs: &[usize]) {
 /// `seeds` until no move improves, skipping moves that would move more than
 /// `max_rev` array elements. Returns the number of moves applied and the sum
 /// of their cost changes (≤ 0).
+#[allow(clippy::too_many_arguments)]
 fn local_search(
     tour: &mut Tour,
     lc: &Local,
@@ -852,6 +853,7 @@ mod tests {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn input<'a>(
         pts: &'a [[f64; 2]],
         grid: &'a Grid,
