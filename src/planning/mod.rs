@@ -4,7 +4,7 @@
 //! [`plan_stitches`] builds the candidate graph ([`graph`]: radius
 //! neighbours from the [`spatial`] grid, no-go [`boundary`] filtering,
 //! bridges between components), runs the chosen planner ([`tree`]:
-//! Algorithms 1 and 2; [`tsp`]: greedy + 2-opt + Or-opt) on the chosen
+//! Algorithms 1 and 2; [`tsp`]: greedy + 2-opt + Or-opt, iterated with kicks) on the chosen
 //! [`cost`], and turns the result into needle events ([`walk`]) under the
 //! machine's limits. Everything is deterministic for a seed.
 //!
@@ -38,7 +38,7 @@ pub enum Planner {
     /// Best-first tree (Algorithm 1) + cleanup (Algorithm 2), Euler walk.
     #[default]
     Tree,
-    /// Greedy tour + 2-opt + Or-opt, sewn as a path.
+    /// Greedy tour + 2-opt + Or-opt + seeded double-bridge kicks, sewn as a path.
     Tsp,
 }
 

@@ -1109,8 +1109,10 @@ mod tests {
     #[test]
     fn length_tour_is_near_the_random_uniform_constant() {
         // BHH: an optimal tour of N uniform points in area A is about
-        // 0.7124·√(N·A) (plus a boundary term, ~+0.5 % here); greedy + 2-opt
-        // + Or-opt should land within ~7 % of it.
+        // 0.7124·√(N·A) (plus a boundary term, ~+0.5 % here). Johnson &
+        // McGeoch put 2-opt with neighbour lists ~5 % above Held–Karp and
+        // 3-opt ~3 %; iterating with kicks must land within the 5 % the
+        // planner promises against LKH-3.
         let n = 4000;
         let side = 100.0;
         let pts = random(n, 11, side);
@@ -1137,6 +1139,6 @@ mod tests {
         assert_eq!(sorted, (0..n).collect::<Vec<_>>());
         let ratio = out.final_cost / (0.7124 * (n as f64 * side * side).sqrt());
         assert!(out.final_cost < out.greedy_cost);
-        assert!(ratio < 1.07, "tour/BHH = {ratio}");
+        assert!(ratio < 1.05, "tour/BHH = {ratio}");
     }
 }
