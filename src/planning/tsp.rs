@@ -1058,7 +1058,6 @@ mod tests {
     #[test]
     fn rejected_kicks_roll_back_exactly() {
         let n = 200;
-        let pts = random(n, 8, 30.0);
         let order: Vec<usize> = (0..n).collect();
         let mut tour = Tour::new(&order, n);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
@@ -1073,7 +1072,6 @@ mod tests {
             tour.logging = false;
             assert_eq!((tour.t.clone(), tour.pos.clone()), (t0, p0));
         }
-        assert_eq!(pts.len(), n);
     }
 
     #[test]
