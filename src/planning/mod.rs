@@ -16,6 +16,7 @@ pub mod boundary;
 pub mod calibration;
 pub mod cost;
 pub mod graph;
+pub mod linkcut;
 pub mod spatial;
 pub mod tree;
 pub mod tsp;

@@ -25,6 +25,7 @@
 
 use super::cost::CostModel;
 use super::graph::{Bridge, BridgeKind, Neighbours};
+use super::linkcut::LinkCut;
 use super::{EdgeKind, PlanEdge, PlanningError};
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashSet, VecDeque};
@@ -107,6 +108,23 @@ pub fn off_direction(points: &[[f64; 2]], axis: Option<[f64; 2]>, from: usize, t
 }
 
 pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, PlanningError> {
+    plan_tree_with(inp, cancel, |off, adj, parent| {
+        let mut sides = LinkCutSides {
+            forest: LinkCut::from_parents(parent),
+            u: 0,
+        };
+        cleanup(inp, off, adj, &mut sides, cancel)
+    })
+}
+
+/// Algorithm 1, then `clean` (Algorithm 2 on the off-direction stitches,
+/// the undirected tree adjacency and the growth parents; it returns how
+/// many it replaced), then the re-rooting.
+fn plan_tree_with(
+    inp: &TreeInput,
+    cancel: &AtomicBool,
+    clean: impl FnOnce(&[(u32, u32)], &mut [Vec<u32>], &[u32]) -> Result<usize, PlanningError>,
+) -> Result<TreeOutput, PlanningError> {
     let pts = inp.points;
     let n = pts.len();
     let maxdeg = inp.max_degree.max(1);
@@ -361,7 +379,8 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
         });
     }
 
-    // Algorithm 2 on an undirected adjacency.
+    // Algorithm 2 on an undirected adjacency (its order decides the
+    // re-rooting below).
     let mut adj: Vec<Vec<u32>> = vec![Vec::new(); n];
     for &v in &order {
         let u = parent[v as usize];
@@ -370,118 +389,7 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
             adj[v as usize].push(u);
         }
     }
-    let mut label = vec![0u8; n];
-    let mut stamp = vec![0u32; n];
-    let mut query = vec![0u32; n];
-    let mut round = 0u32;
-    let mut replaced = 0usize;
-    let mut qa: Vec<u32> = Vec::new();
-    let mut qb: Vec<u32> = Vec::new();
-    for (k, &(u, v)) in off.iter().enumerate() {
-        if k % 256 == 0 {
-            check_cancel(cancel)?;
-        }
-        let (u, v) = (u as usize, v as usize);
-        // Still a tree edge? (An earlier replacement may have removed it.)
-        if !adj[u].contains(&(v as u32)) {
-            continue;
-        }
-        adj[u].retain(|&x| x != v as u32);
-        adj[v].retain(|&x| x != u as u32);
-        round += 1;
-        let mut pending = 0usize;
-        for &q in inp.nb.of(u).iter().chain(inp.nb.of(v)) {
-            if query[q as usize] != round {
-                query[q as usize] = round;
-                pending += 1;
-            }
-        }
-        // Lockstep BFS: side 1 from u, side 2 from v.
-        qa.clear();
-        qb.clear();
-        let (mut ha, mut hb) = (0usize, 0usize);
-        let mark =
-            |x: usize, side: u8, pending: &mut usize, stamp: &mut [u32], label: &mut [u8]| {
-                stamp[x] = round;
-                label[x] = side;
-                if query[x] == round {
-                    *pending -= 1;
-                }
-            };
-        mark(u, 1, &mut pending, &mut stamp, &mut label);
-        mark(v, 2, &mut pending, &mut stamp, &mut label);
-        qa.push(u as u32);
-        qb.push(v as u32);
-        let exhausted_side = loop {
-            if pending == 0 {
-                break 0u8;
-            }
-            if ha == qa.len() {
-                break 1;
-            }
-            if hb == qb.len() {
-                break 2;
-            }
-            let x = qa[ha] as usize;
-            ha += 1;
-            for &y in &adj[x] {
-                if stamp[y as usize] != round {
-                    mark(y as usize, 1, &mut pending, &mut stamp, &mut label);
-                    qa.push(y);
-                }
-            }
-            let x = qb[hb] as usize;
-            hb += 1;
-            for &y in &adj[x] {
-                if stamp[y as usize] != round {
-                    mark(y as usize, 2, &mut pending, &mut stamp, &mut label);
-                    qb.push(y);
-                }
-            }
-        };
-        let side_of = |x: usize| -> u8 {
-            if stamp[x] == round {
-                label[x]
-            } else {
-                // Unlabelled: on the side that was not exhausted.
-                if exhausted_side == 1 { 2 } else { 1 }
-            }
-        };
-        let best_from = |a: usize, other: u8| -> Option<(f64, usize)> {
-            if adj[a].len() >= maxdeg {
-                return None;
-            }
-            inp.nb
-                .of(a)
-                .iter()
-                .map(|&q| q as usize)
-                .filter(|&q| side_of(q) == other && adj[q].len() < maxdeg)
-                .map(|q| (inp.cost.aniso_only(pts, a, q), q))
-                .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
-        };
-        let cu = best_from(u, 2);
-        let cv = best_from(v, 1);
-        let pick = match (cu, cv) {
-            (Some(a), Some(b)) => Some(if a.0 <= b.0 {
-                (a.0, u, a.1)
-            } else {
-                (b.0, v, b.1)
-            }),
-            (Some(a), None) => Some((a.0, u, a.1)),
-            (None, Some(b)) => Some((b.0, v, b.1)),
-            (None, None) => None,
-        };
-        let old = inp.cost.aniso_only(pts, u, v);
-        let (a, b) = match pick {
-            Some((w1, nu, nv)) if w1 < old => {
-                replaced += 1;
-                (nu, nv)
-            }
-            _ => (u, v),
-        };
-        adj[a].push(b as u32);
-        adj[b].push(a as u32);
-    }
+    let replaced = clean(&off, &mut adj, &parent)?;
 
     // Re-root: BFS order from the root gives parent→child edges.
     let mut seen = vec![false; n];
@@ -519,4 +427,320 @@ pub fn plan_tree(inp: &TreeInput, cancel: &AtomicBool) -> Result<TreeOutput, Pla
         off_direction_before: off_before,
         replaced,
     })
+}
+
+/// Which side of a just-removed tree edge points are on.
+trait CutSides {
+    /// Remove the tree edge (u, v); [`CutSides::on_u_side`] then answers
+    /// for this cut until the next link.
+    fn cut(&mut self, u: usize, v: usize);
+    /// Whether x is in the part that holds u (else in the part of v).
+    fn on_u_side(&mut self, x: usize) -> bool;
+    /// Join the two parts again by (a, b), one end in each.
+    fn link(&mut self, a: usize, b: usize);
+}
+
+struct LinkCutSides {
+    forest: LinkCut,
+    /// u of the last cut: `LinkCut::cut` re-roots at u, and accesses never
+    /// move a root, so a point is on u's side iff its root is u.
+    u: usize,
+}
+
+impl CutSides for LinkCutSides {
+    fn cut(&mut self, u: usize, v: usize) {
+        self.forest.cut(u, v);
+        self.u = u;
+    }
+    fn on_u_side(&mut self, x: usize) -> bool {
+        self.forest.find_root(x) == self.u
+    }
+    fn link(&mut self, a: usize, b: usize) {
+        self.forest.link(a, b);
+    }
+}
+
+/// Algorithm 2 over the off-direction stitches `off` (growth order) of the
+/// tree in `adj`: remove each, reconnect by the cheapest stitch from u or
+/// v to the other side (getBestNode) if that costs less than the removed
+/// one, else put it back. Returns how many were replaced.
+fn cleanup(
+    inp: &TreeInput,
+    off: &[(u32, u32)],
+    adj: &mut [Vec<u32>],
+    sides: &mut impl CutSides,
+    cancel: &AtomicBool,
+) -> Result<usize, PlanningError> {
+    let pts = inp.points;
+    let maxdeg = inp.max_degree.max(1);
+    let mut replaced = 0usize;
+    let mut cands: Vec<(f64, u32)> = Vec::new();
+    for (k, &(u, v)) in off.iter().enumerate() {
+        if k % 256 == 0 {
+            check_cancel(cancel)?;
+        }
+        let (u, v) = (u as usize, v as usize);
+        // Still a tree edge? (An earlier replacement may have removed it.)
+        if !adj[u].contains(&(v as u32)) {
+            continue;
+        }
+        adj[u].retain(|&x| x != v as u32);
+        adj[v].retain(|&x| x != u as u32);
+        sides.cut(u, v);
+        let old = inp.cost.aniso_only(pts, u, v);
+        // The cheapest stitch from `a` to a point on the other side with
+        // room. Only candidates cheaper than the removed stitch can win
+        // (a replacement must cost less), so only those are considered,
+        // cheapest first (ties by index), and the side is asked of each
+        // until one is across: the same pick as the minimum over all
+        // across-the-cut candidates, with far fewer side queries.
+        let mut best_from =
+            |a: usize, want_u_side: bool, adj: &[Vec<u32>]| -> Option<(f64, usize)> {
+                if adj[a].len() >= maxdeg {
+                    return None;
+                }
+                cands.clear();
+                for &q in inp.nb.of(a) {
+                    if adj[q as usize].len() < maxdeg {
+                        let c = inp.cost.aniso_only(pts, a, q as usize);
+                        if c < old {
+                            cands.push((c, q));
+                        }
+                    }
+                }
+                cands.sort_unstable_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                cands
+                    .iter()
+                    .find(|&&(_, q)| sides.on_u_side(q as usize) == want_u_side)
+                    .map(|&(c, q)| (c, q as usize))
+            };
+        let cu = best_from(u, false, adj);
+        let cv = best_from(v, true, adj);
+        let pick = match (cu, cv) {
+            (Some(a), Some(b)) => Some(if a.0 <= b.0 { (u, a.1) } else { (v, b.1) }),
+            (Some(a), None) => Some((u, a.1)),
+            (None, Some(b)) => Some((v, b.1)),
+            (None, None) => None,
+        };
+        let (a, b) = match pick {
+            Some(p) => {
+                replaced += 1;
+                p
+            }
+            None => (u, v),
+        };
+        sides.link(a, b);
+        adj[a].push(b as u32);
+        adj[b].push(a as u32);
+    }
+    Ok(replaced)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::boundary::Boundaries;
+    use super::super::cost::{CostKind, CostModel};
+    use super::super::{OmegaSource, graph, point_field, spatial};
+    use super::*;
+    use crate::maps::{DecodeLimits, DirectionMap, FabricSize, examples};
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Algorithm 2 as the thesis states it, with sides from a full
+    /// breadth-first labelling of u's part after every cut and the minimum
+    /// over every across-the-cut candidate: slow and plainly right.
+    fn reference_cleanup(inp: &TreeInput, off: &[(u32, u32)], adj: &mut [Vec<u32>]) -> usize {
+        let pts = inp.points;
+        let maxdeg = inp.max_degree.max(1);
+        let n = pts.len();
+        let mut replaced = 0;
+        for &(u, v) in off {
+            let (u, v) = (u as usize, v as usize);
+            if !adj[u].contains(&(v as u32)) {
+                continue;
+            }
+            adj[u].retain(|&x| x != v as u32);
+            adj[v].retain(|&x| x != u as u32);
+            let mut with_u = vec![false; n];
+            with_u[u] = true;
+            let mut queue = VecDeque::from([u]);
+            while let Some(x) = queue.pop_front() {
+                for &y in &adj[x] {
+                    if !with_u[y as usize] {
+                        with_u[y as usize] = true;
+                        queue.push_back(y as usize);
+                    }
+                }
+            }
+            assert!(!with_u[v], "a tree edge's ends are on different sides");
+            let best_from = |a: usize, want_u: bool| -> Option<(f64, usize)> {
+                if adj[a].len() >= maxdeg {
+                    return None;
+                }
+                inp.nb
+                    .of(a)
+                    .iter()
+                    .map(|&q| q as usize)
+                    .filter(|&q| with_u[q] == want_u && adj[q].len() < maxdeg)
+                    .map(|q| (inp.cost.aniso_only(pts, a, q), q))
+                    .min_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)))
+            };
+            let pick = match (best_from(u, false), best_from(v, true)) {
+                (Some(a), Some(b)) if a.0 <= b.0 => Some((a.0, u, a.1)),
+                (Some(_), Some(b)) => Some((b.0, v, b.1)),
+                (Some(a), None) => Some((a.0, u, a.1)),
+                (None, Some(b)) => Some((b.0, v, b.1)),
+                (None, None) => None,
+            };
+            let (a, b) = match pick {
+                Some((w, a, b)) if w < inp.cost.aniso_only(pts, u, v) => {
+                    replaced += 1;
+                    (a, b)
+                }
+                _ => (u, v),
+            };
+            adj[a].push(b as u32);
+            adj[b].push(a as u32);
+        }
+        replaced
+    }
+
+    struct Instance {
+        points: Vec<[f64; 2]>,
+        nb: graph::Neighbours,
+        bridges: Vec<graph::Bridge>,
+        cost: CostModel,
+    }
+
+    /// Uniform or clustered points on a 100 × 100 mm fabric, the named
+    /// example direction map, optionally the circles' no-go boundaries
+    /// (which force jump bridges).
+    fn instance(seed: u64, n: usize, map: &str, radius: f64, k: usize, walls: bool) -> Instance {
+        let fabric = FabricSize::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let clustered = rng.random_bool(0.3);
+        let points: Vec<[f64; 2]> = (0..n)
+            .map(|_| {
+                if clustered {
+                    let c = [rng.random_range(10.0..90.0), rng.random_range(10.0..90.0)];
+                    let c = [
+                        (c[0] / 30.0_f64).round() * 30.0 + 5.0,
+                        (c[1] / 30.0_f64).round() * 30.0 + 5.0,
+                    ];
+                    [
+                        c[0] + rng.random_range(-4.0..4.0),
+                        c[1] + rng.random_range(-4.0..4.0),
+                    ]
+                } else {
+                    [rng.random_range(0.01..99.99), rng.random_range(0.01..99.99)]
+                }
+            })
+            .collect();
+        let png = examples::png(map, 64).unwrap();
+        let dir = DirectionMap::from_png(&png, fabric, &DecodeLimits::default()).unwrap();
+        let (axis, omega) = point_field(&points, Some(&dir), OmegaSource::Global(0.0));
+        let bounds = if walls {
+            Boundaries::new(&examples::circle_boundaries(fabric, 12, 1.0)).unwrap()
+        } else {
+            Boundaries::default()
+        };
+        let grid = spatial::Grid::new(&points, 2.0);
+        let nb = graph::neighbours(&points, &grid, radius, k, &bounds);
+        let bridges = graph::bridges(&points, &nb, &bounds, 12.1);
+        let cost = CostModel {
+            kind: CostKind::Thesis,
+            ln_alpha: 2f64.ln(),
+            ln_beta: 1.5f64.ln(),
+            axis,
+            omega,
+        };
+        Instance {
+            points,
+            nb,
+            bridges,
+            cost,
+        }
+    }
+
+    fn same_output(a: &TreeOutput, b: &TreeOutput) -> bool {
+        a.root == b.root
+            && a.edges == b.edges
+            && a.off_direction_before == b.off_direction_before
+            && a.replaced == b.replaced
+    }
+
+    const MAPS: [&str; 6] = [
+        "horizontal",
+        "vertical",
+        "concentric",
+        "radial",
+        "circles-tangent",
+        "circles-normal",
+    ];
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// The link-cut cleanup gives exactly the plan of the reference.
+        #[test]
+        fn cleanup_matches_the_breadth_first_reference(
+            seed in any::<u64>(),
+            n in 20usize..1500,
+            map in 0usize..MAPS.len(),
+            radius in 1.5f64..6.0,
+            k in 3usize..33,
+            max_degree in 3usize..9,
+            walls in any::<bool>(),
+            start in 0.0f64..1.0,
+        ) {
+            let inst = instance(seed, n, MAPS[map], radius, k, walls);
+            let inp = TreeInput {
+                points: &inst.points,
+                nb: &inst.nb,
+                bridges: &inst.bridges,
+                cost: &inst.cost,
+                start: (start * n as f64) as usize,
+                max_degree,
+                cleanup: true,
+            };
+            let cancel = AtomicBool::new(false);
+            let fast = plan_tree(&inp, &cancel);
+            let slow = plan_tree_with(&inp, &cancel, |off, adj, _| Ok(reference_cleanup(&inp, off, adj)));
+            match (fast, slow) {
+                (Ok(fast), Ok(slow)) => {
+                    prop_assert!(same_output(&fast, &slow), "replaced {} vs {}", fast.replaced, slow.replaced);
+                    prop_assert_eq!(fast.edges.len() + 1, n);
+                }
+                // Growth (shared by both) can starve on sparse points
+                // with a tight degree cap; then both must refuse alike.
+                (fast, slow) => prop_assert_eq!(fast.err(), slow.err()),
+            }
+        }
+    }
+
+    #[test]
+    fn cleanup_matches_the_reference_on_a_large_horizontal_plan() {
+        // The bench's case in small: uniform points, horizontal map,
+        // chain-like trees where both sides of a cut are large.
+        for seed in 0..3 {
+            let inst = instance(seed * 2 + 1, 6000, "horizontal", 5.0, 32, false);
+            let inp = TreeInput {
+                points: &inst.points,
+                nb: &inst.nb,
+                bridges: &inst.bridges,
+                cost: &inst.cost,
+                start: 17,
+                max_degree: 6,
+                cleanup: true,
+            };
+            let cancel = AtomicBool::new(false);
+            let fast = plan_tree(&inp, &cancel).unwrap();
+            let slow = plan_tree_with(&inp, &cancel, |off, adj, _| {
+                Ok(reference_cleanup(&inp, off, adj))
+            })
+            .unwrap();
+            assert!(fast.off_direction_before > 0 && fast.replaced > 0);
+            assert!(same_output(&fast, &slow), "seed {seed}");
+        }
+    }
 }
