@@ -62,7 +62,9 @@ pub fn neighbours(
     boundaries: &Boundaries,
 ) -> Neighbours {
     let n = points.len();
-    let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n];
+    // Both directions of every kept pair, then bucketed by source (one
+    // flat array, not a growing list per point), sorted and deduplicated.
+    let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(2 * n * k.min(64));
     let mut buf = Vec::new();
     for i in 0..n {
         grid.knn_within(points, i, k, radius, &mut buf);
@@ -70,17 +72,36 @@ pub fn neighbours(
             if !boundaries.is_empty() && boundaries.blocks(points[i], points[j as usize]) {
                 continue;
             }
-            lists[i].push(j);
-            lists[j as usize].push(i as u32);
+            pairs.push((i as u32, j));
+            pairs.push((j, i as u32));
         }
     }
+    let mut fill = vec![0u32; n + 1];
+    for &(a, _) in &pairs {
+        fill[a as usize + 1] += 1;
+    }
+    for i in 0..n {
+        fill[i + 1] += fill[i];
+    }
+    let mut raw = vec![0u32; pairs.len()];
+    let mut at = fill.clone();
+    for &(a, b) in &pairs {
+        raw[at[a as usize] as usize] = b;
+        at[a as usize] += 1;
+    }
+    drop(pairs);
     let mut start = Vec::with_capacity(n + 1);
-    let mut adj = Vec::with_capacity(lists.iter().map(|l| l.len()).sum());
+    let mut adj = Vec::with_capacity(raw.len());
     start.push(0u32);
-    for l in &mut lists {
+    for i in 0..n {
+        let l = &mut raw[fill[i] as usize..fill[i + 1] as usize];
         l.sort_unstable();
-        l.dedup();
-        adj.extend_from_slice(l);
+        let from = adj.len();
+        for &j in l.iter() {
+            if adj.len() == from || adj[adj.len() - 1] != j {
+                adj.push(j);
+            }
+        }
         start.push(adj.len() as u32);
     }
     Neighbours { start, adj }

@@ -175,16 +175,25 @@ impl Grid {
             if reach >= r || ring >= self.max_ring() {
                 break;
             }
-            if out.len() >= k {
-                let kth = select_kth(out, k);
+            if k > 0 && out.len() >= k {
+                // Reordering `out` is harmless: it is sorted at the end.
+                let kth = out.select_nth_unstable_by(k - 1, by_distance).1.1;
                 if kth <= reach * reach {
                     break;
                 }
             }
             ring += 1;
         }
-        out.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-        out.truncate(k);
+        // (distance, index) is a total order (indices are unique), so
+        // selecting the k nearest and sorting only those gives exactly the
+        // first k of the fully sorted list.
+        if k == 0 {
+            out.clear();
+        } else if out.len() > k {
+            out.select_nth_unstable_by(k - 1, by_distance);
+            out.truncate(k);
+        }
+        out.sort_unstable_by(by_distance);
     }
 
     /// Nearest point to `p` for which `alive(j)` holds, given per-cell
@@ -225,11 +234,9 @@ impl Grid {
     }
 }
 
-/// The k-th smallest squared distance in `v` (k ≥ 1, k ≤ len).
-fn select_kth(v: &[(u32, f64)], k: usize) -> f64 {
-    let mut d: Vec<f64> = v.iter().map(|e| e.1).collect();
-    let (_, kth, _) = d.select_nth_unstable_by(k - 1, |a, b| a.total_cmp(b));
-    *kth
+/// Nearest first, ties by index.
+fn by_distance(a: &(u32, f64), b: &(u32, f64)) -> std::cmp::Ordering {
+    a.1.total_cmp(&b.1).then(a.0.cmp(&b.0))
 }
 
 #[cfg(test)]
