@@ -14,12 +14,15 @@
 //! in one piece.
 //!
 //! Cleanup: for each off-direction stitch (u, v) (more than 45° from n at
-//! u), remove it, decide for the neighbours of u and v which side they are
-//! on by two breadth-first searches run in lockstep that stop as soon as
-//! every asked point is labelled or one side is exhausted (so the cost is
-//! bounded by the smaller side, never a whole-tree DFS), take the cheapest
-//! reconnection from u or v to the other side (getBestNode) and keep it if
-//! it costs less than the removed stitch.
+//! u), remove it, take the cheapest reconnection from u or v to a point
+//! with room on the other side (getBestNode) and keep it if it costs less
+//! than the removed stitch, else put (u, v) back. Sides come from a
+//! link-cut forest (`linkcut`) mirroring the tree: cut, side query and
+//! link are O(log n) amortised, where any search of the tree costs a side,
+//! and a chain-like tree (horizontal maps) has two large sides at most
+//! cuts. Only candidates cheaper than the removed stitch can win, so only
+//! those are asked, cheapest first (ties by index) until one is across:
+//! the same pick as the minimum over every across-the-cut candidate.
 //!
 //! Not here: the Euler walk (see `walk`) and TSP tours (see `tsp`).
 
