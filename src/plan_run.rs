@@ -51,6 +51,7 @@ impl InputError {
                 PlanError::TargetUnreachable { .. } => "target_scr".into(),
                 PlanError::Planning(P::OutOfRange { field, .. }) => (*field).into(),
                 PlanError::Planning(P::Limits(l)) => format!("limits.{}", l.field),
+                PlanError::Planning(P::DegreeCap { .. }) => "limits.max_penetrations".into(),
                 PlanError::Planning(P::Boundary(b)) => boundary_field(b),
                 PlanError::Planning(P::TooManyPoints { .. } | P::NoPoints) => "points".into(),
                 _ => String::new(),

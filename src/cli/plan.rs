@@ -121,6 +121,7 @@ pub fn plan_error(e: PlanError) -> CliError {
                 "max_penetrations" => "--max-penetrations",
                 _ => "--limits",
             },
+            PlanningError::DegreeCap { .. } => "--max-penetrations",
             PlanningError::Cancelled | PlanningError::Internal(_) => "plan",
         },
         PlanError::Sampling(_) => "--density",

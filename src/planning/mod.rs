@@ -142,6 +142,14 @@ pub enum PlanningError {
     Boundary(#[from] BoundaryError),
     #[error("limits: {0}")]
     Limits(#[from] crate::needle::LimitError),
+    /// A stitch tree through more than two points needs two stitches at
+    /// some point; `max_degree` is what the penetration limit left (the
+    /// pipeline never asks for less than two, so only a direct caller of
+    /// the tree planner sees this).
+    #[error(
+        "max_penetrations: a stitch tree through {points} points needs at least 2 stitches at a point, but the limit allows {max_degree}; raise max_penetrations to 4 or more, or use the tsp planner"
+    )]
+    DegreeCap { max_degree: usize, points: usize },
     #[error("cancelled")]
     Cancelled,
     #[error("internal planner error: {0}")]

@@ -29,6 +29,7 @@
 use super::cost::CostModel;
 use super::graph::{Bridge, BridgeKind, Neighbours};
 use super::linkcut::LinkCut;
+use super::spatial::Grid;
 use super::{EdgeKind, PlanEdge, PlanningError};
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashSet, VecDeque};
@@ -140,69 +141,6 @@ fn plan_tree_with(
             jump_set.insert((b.a.min(b.b) as u32, b.a.max(b.b) as u32));
         }
     }
-    let mut in_tree = vec![false; n];
-    let mut parent = vec![NONE; n];
-    let mut d = vec![f64::INFINITY; n];
-    let mut deg = vec![0u32; n];
-    let mut heap = BinaryHeap::new();
-    let mut jumps: VecDeque<(u32, u32)> = VecDeque::new();
-    let mut starved: Vec<u32> = Vec::new();
-    let mut order: Vec<u32> = Vec::with_capacity(n);
-
-    let relax = |u: usize,
-                 in_tree: &[bool],
-                 parent: &[u32],
-                 d: &mut [f64],
-                 heap: &mut BinaryHeap<Entry>,
-                 jumps: &mut VecDeque<(u32, u32)>| {
-        let pred = (parent[u] != NONE).then_some(parent[u] as usize);
-        let mut try_edge = |v: usize, heap: &mut BinaryHeap<Entry>| {
-            if in_tree[v] {
-                return;
-            }
-            let key = d[u] + inp.cost.stitch(pts, pred, u, v);
-            if key < d[v] {
-                d[v] = key;
-                heap.push(Entry {
-                    key,
-                    node: v as u32,
-                    parent: u as u32,
-                });
-            }
-        };
-        for &v in inp.nb.of(u) {
-            try_edge(v as usize, heap);
-        }
-        for &(v, kind) in &bridge_adj[u] {
-            match kind {
-                BridgeKind::Stitch => try_edge(v as usize, heap),
-                BridgeKind::Jump => {
-                    if !in_tree[v as usize] {
-                        jumps.push_back((u as u32, v));
-                    }
-                }
-            }
-        }
-    };
-
-    let attach = |v: usize,
-                  p: u32,
-                  key: f64,
-                  in_tree: &mut [bool],
-                  parent: &mut [u32],
-                  d: &mut [f64],
-                  deg: &mut [u32],
-                  order: &mut Vec<u32>| {
-        in_tree[v] = true;
-        parent[v] = p;
-        d[v] = key;
-        if p != NONE {
-            deg[p as usize] += 1;
-            deg[v] += 1;
-        }
-        order.push(v as u32);
-    };
-
     let root = inp.start.min(n.saturating_sub(1));
     if n == 0 {
         return Ok(TreeOutput {
@@ -212,140 +150,30 @@ fn plan_tree_with(
             replaced: 0,
         });
     }
-    attach(
-        root,
-        NONE,
-        0.0,
-        &mut in_tree,
-        &mut parent,
-        &mut d,
-        &mut deg,
-        &mut order,
-    );
-    relax(root, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
-    let mut steps = 0usize;
-    loop {
-        steps += 1;
-        if steps.is_multiple_of(4096) {
-            check_cancel(cancel)?;
+    let mut g = grow(inp, &bridge_adj, maxdeg, root, false, cancel)?;
+    if g.order.len() != n {
+        if maxdeg < 2 && n > 2 {
+            return Err(PlanningError::DegreeCap {
+                max_degree: maxdeg,
+                points: n,
+            });
         }
-        if let Some(e) = heap.pop() {
-            let v = e.node as usize;
-            if in_tree[v] || e.key > d[v] {
-                continue;
-            }
-            if deg[e.parent as usize] as usize >= maxdeg {
-                // The parent filled up meanwhile: find the best tree
-                // neighbour that still has room.
-                d[v] = f64::INFINITY;
-                let mut best: Option<Entry> = None;
-                for &u in inp.nb.of(v).iter().chain(
-                    bridge_adj[v]
-                        .iter()
-                        .filter(|b| b.1 == BridgeKind::Stitch)
-                        .map(|b| &b.0),
-                ) {
-                    let u = u as usize;
-                    if in_tree[u] && (deg[u] as usize) < maxdeg {
-                        let pred = (parent[u] != NONE).then_some(parent[u] as usize);
-                        let key = d[u] + inp.cost.stitch(pts, pred, u, v);
-                        let cand = Entry {
-                            key,
-                            node: v as u32,
-                            parent: u as u32,
-                        };
-                        if best.is_none_or(|b| cand > b) {
-                            best = Some(cand);
-                        }
-                    }
-                }
-                match best {
-                    Some(b) => {
-                        d[v] = b.key;
-                        heap.push(b);
-                    }
-                    None => starved.push(v as u32),
-                }
-                continue;
-            }
-            attach(
-                v,
-                e.parent,
-                e.key,
-                &mut in_tree,
-                &mut parent,
-                &mut d,
-                &mut deg,
-                &mut order,
-            );
-            relax(v, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
-            continue;
-        }
-        if let Some((u, v)) = jumps.pop_front() {
-            if !in_tree[v as usize] {
-                let key = d[u as usize];
-                attach(
-                    v as usize,
-                    u,
-                    key,
-                    &mut in_tree,
-                    &mut parent,
-                    &mut d,
-                    &mut deg,
-                    &mut order,
-                );
-                relax(v as usize, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
-            }
-            continue;
-        }
-        // Points that found every tree neighbour full: attach to the
-        // cheapest tree neighbour regardless (the walk's hole cap still
-        // holds the line).
-        let mut progressed = false;
-        while let Some(v) = starved.pop() {
-            let v = v as usize;
-            if in_tree[v] {
-                continue;
-            }
-            let best = inp
-                .nb
-                .of(v)
-                .iter()
-                .map(|&u| u as usize)
-                .filter(|&u| in_tree[u])
-                .map(|u| {
-                    let pred = (parent[u] != NONE).then_some(parent[u] as usize);
-                    (d[u] + inp.cost.stitch(pts, pred, u, v), u)
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            if let Some((key, u)) = best {
-                attach(
-                    v,
-                    u as u32,
-                    key,
-                    &mut in_tree,
-                    &mut parent,
-                    &mut d,
-                    &mut deg,
-                    &mut order,
-                );
-                relax(v, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
-                progressed = true;
-                break;
-            }
-        }
-        if !progressed {
-            break;
-        }
+        // Only plans the plain growth cannot finish are grown again, so
+        // every plan it finishes stays as it was.
+        g = grow(inp, &bridge_adj, maxdeg, root, true, cancel)?;
     }
-    if order.len() != n {
-        // Bridges make the graph connected, so this cannot happen; refuse
-        // to return a non-spanning plan rather than panic.
+    for &(a, b) in &g.added_jumps {
+        jump_set.insert((a.min(b), a.max(b)));
+    }
+    if g.order.len() != n {
+        // Strict growth always spans under a cap of two or more; refuse to
+        // return a non-spanning plan rather than panic.
         return Err(PlanningError::Internal(format!(
             "tree growth reached {} of {n} points",
-            order.len()
+            g.order.len()
         )));
     }
+    let Growth { order, parent, .. } = g;
 
     let is_jump = |a: u32, b: u32| jump_set.contains(&(a.min(b), a.max(b)));
     let off: Vec<(u32, u32)> = order
@@ -430,6 +258,330 @@ fn plan_tree_with(
         off_direction_before: off_before,
         replaced,
     })
+}
+
+/// What Algorithm 1 grew: the points in settling order, their parents,
+/// and the links it added that are neither candidate stitches nor bridges.
+struct Growth {
+    order: Vec<u32>,
+    parent: Vec<u32>,
+    added_jumps: Vec<(u32, u32)>,
+}
+
+/// Algorithm 1 from `root`. Not `strict`: the planner as it has always
+/// run, where a starved point may overfill a tree neighbour and a jump
+/// bridge ignores the cap; it can strand points whose only link is a
+/// bridge to a full point. `strict`: the cap is never exceeded, and when
+/// nothing else is left the nearest pair of (tree point with room, point
+/// outside) is joined, so growth reaches every point whenever
+/// `max_degree >= 2` (a tree with two or more points always has a leaf).
+fn grow(
+    inp: &TreeInput,
+    bridge_adj: &[Vec<(u32, BridgeKind)>],
+    maxdeg: usize,
+    root: usize,
+    strict: bool,
+    cancel: &AtomicBool,
+) -> Result<Growth, PlanningError> {
+    let pts = inp.points;
+    let n = pts.len();
+    let mut in_tree = vec![false; n];
+    let mut parent = vec![NONE; n];
+    let mut d = vec![f64::INFINITY; n];
+    let mut deg = vec![0u32; n];
+    let mut heap = BinaryHeap::new();
+    let mut jumps: VecDeque<(u32, u32)> = VecDeque::new();
+    let mut starved: Vec<u32> = Vec::new();
+    let mut order: Vec<u32> = Vec::with_capacity(n);
+    let mut added_jumps: Vec<(u32, u32)> = Vec::new();
+    let mut near: Option<Nearest> = None;
+    let mut spare: Vec<u32> = Vec::new();
+
+    let relax = |u: usize,
+                 in_tree: &[bool],
+                 parent: &[u32],
+                 d: &mut [f64],
+                 heap: &mut BinaryHeap<Entry>,
+                 jumps: &mut VecDeque<(u32, u32)>| {
+        let pred = (parent[u] != NONE).then_some(parent[u] as usize);
+        let mut try_edge = |v: usize, heap: &mut BinaryHeap<Entry>| {
+            if in_tree[v] {
+                return;
+            }
+            let key = d[u] + inp.cost.stitch(pts, pred, u, v);
+            if key < d[v] {
+                d[v] = key;
+                heap.push(Entry {
+                    key,
+                    node: v as u32,
+                    parent: u as u32,
+                });
+            }
+        };
+        for &v in inp.nb.of(u) {
+            try_edge(v as usize, heap);
+        }
+        for &(v, kind) in &bridge_adj[u] {
+            match kind {
+                BridgeKind::Stitch => try_edge(v as usize, heap),
+                BridgeKind::Jump => {
+                    if !in_tree[v as usize] {
+                        jumps.push_back((u as u32, v));
+                    }
+                }
+            }
+        }
+    };
+
+    let attach = |v: usize,
+                  p: u32,
+                  key: f64,
+                  in_tree: &mut [bool],
+                  parent: &mut [u32],
+                  d: &mut [f64],
+                  deg: &mut [u32],
+                  order: &mut Vec<u32>| {
+        in_tree[v] = true;
+        parent[v] = p;
+        d[v] = key;
+        if p != NONE {
+            deg[p as usize] += 1;
+            deg[v] += 1;
+        }
+        order.push(v as u32);
+    };
+
+    attach(
+        root,
+        NONE,
+        0.0,
+        &mut in_tree,
+        &mut parent,
+        &mut d,
+        &mut deg,
+        &mut order,
+    );
+    relax(root, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
+    let mut steps = 0usize;
+    loop {
+        steps += 1;
+        if steps.is_multiple_of(4096) {
+            check_cancel(cancel)?;
+        }
+        if let Some(e) = heap.pop() {
+            let v = e.node as usize;
+            if in_tree[v] || e.key > d[v] {
+                continue;
+            }
+            if deg[e.parent as usize] as usize >= maxdeg {
+                // The parent filled up meanwhile: find the best tree
+                // neighbour that still has room.
+                d[v] = f64::INFINITY;
+                let mut best: Option<Entry> = None;
+                for &u in inp.nb.of(v).iter().chain(
+                    bridge_adj[v]
+                        .iter()
+                        .filter(|b| b.1 == BridgeKind::Stitch)
+                        .map(|b| &b.0),
+                ) {
+                    let u = u as usize;
+                    if in_tree[u] && (deg[u] as usize) < maxdeg {
+                        let pred = (parent[u] != NONE).then_some(parent[u] as usize);
+                        let key = d[u] + inp.cost.stitch(pts, pred, u, v);
+                        let cand = Entry {
+                            key,
+                            node: v as u32,
+                            parent: u as u32,
+                        };
+                        if best.is_none_or(|b| cand > b) {
+                            best = Some(cand);
+                        }
+                    }
+                }
+                match best {
+                    Some(b) => {
+                        d[v] = b.key;
+                        heap.push(b);
+                    }
+                    None => starved.push(v as u32),
+                }
+                continue;
+            }
+            attach(
+                v,
+                e.parent,
+                e.key,
+                &mut in_tree,
+                &mut parent,
+                &mut d,
+                &mut deg,
+                &mut order,
+            );
+            relax(v, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
+            continue;
+        }
+        if let Some((u, v)) = jumps.pop_front() {
+            if !in_tree[v as usize] && (!strict || (deg[u as usize] as usize) < maxdeg) {
+                let key = d[u as usize];
+                attach(
+                    v as usize,
+                    u,
+                    key,
+                    &mut in_tree,
+                    &mut parent,
+                    &mut d,
+                    &mut deg,
+                    &mut order,
+                );
+                relax(v as usize, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
+            }
+            continue;
+        }
+        // Points that found every tree neighbour full: attach to the
+        // cheapest tree neighbour regardless (the walk's hole cap still
+        // holds the line). Strict: only to one with room, by radius
+        // neighbour, then stitch bridge, then jump bridge.
+        let mut progressed = false;
+        while let Some(v) = starved.pop() {
+            let v = v as usize;
+            if in_tree[v] {
+                continue;
+            }
+            let by_key =
+                |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+            let stitch_key = |u: usize| {
+                let pred = (parent[u] != NONE).then_some(parent[u] as usize);
+                (d[u] + inp.cost.stitch(pts, pred, u, v), u)
+            };
+            let best = if !strict {
+                inp.nb
+                    .of(v)
+                    .iter()
+                    .map(|&u| u as usize)
+                    .filter(|&u| in_tree[u])
+                    .map(stitch_key)
+                    .min_by(by_key)
+            } else {
+                let room = |u: &usize| in_tree[*u] && (deg[*u] as usize) < maxdeg;
+                let bridged = |kind: BridgeKind| {
+                    bridge_adj[v]
+                        .iter()
+                        .filter(move |b| b.1 == kind)
+                        .map(|b| b.0 as usize)
+                        .filter(room)
+                };
+                inp.nb
+                    .of(v)
+                    .iter()
+                    .map(|&u| u as usize)
+                    .filter(room)
+                    .map(stitch_key)
+                    .min_by(by_key)
+                    .or_else(|| bridged(BridgeKind::Stitch).map(stitch_key).min_by(by_key))
+                    // A jump bridge is sewn like the jump queue's: the key
+                    // carries over.
+                    .or_else(|| bridged(BridgeKind::Jump).map(|u| (d[u], u)).min_by(by_key))
+            };
+            if let Some((key, u)) = best {
+                attach(
+                    v,
+                    u as u32,
+                    key,
+                    &mut in_tree,
+                    &mut parent,
+                    &mut d,
+                    &mut deg,
+                    &mut order,
+                );
+                relax(v, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
+                progressed = true;
+                break;
+            }
+        }
+        if !progressed && strict && order.len() < n {
+            progressed = attach_nearest(pts, &mut near, &mut spare, &order, &in_tree, &deg, maxdeg)
+                .is_some_and(|(u, v)| {
+                    let (u, v) = (u as usize, v as usize);
+                    let stitch = inp.nb.of(u).binary_search(&(v as u32)).is_ok()
+                        || bridge_adj[v]
+                            .iter()
+                            .any(|b| b.0 as usize == u && b.1 == BridgeKind::Stitch);
+                    if !stitch {
+                        added_jumps.push((u as u32, v as u32));
+                    }
+                    let key = d[u];
+                    attach(
+                        v,
+                        u as u32,
+                        key,
+                        &mut in_tree,
+                        &mut parent,
+                        &mut d,
+                        &mut deg,
+                        &mut order,
+                    );
+                    relax(v, &in_tree, &parent, &mut d, &mut heap, &mut jumps);
+                    true
+                });
+        }
+        if !progressed {
+            break;
+        }
+    }
+    Ok(Growth {
+        order,
+        parent,
+        added_jumps,
+    })
+}
+
+/// Spatial index for the strict fallback: the grid, how many points
+/// outside the tree each cell holds, and how much of the settling order
+/// those counts have seen.
+type Nearest = (Grid, Vec<u32>, usize);
+
+/// The closest (tree point with room, point outside the tree) pair, ties
+/// by the outside point's index then the tree point's; None when the tree
+/// has no room or holds every point. The index is built on first use and
+/// brought up to date from `order`.
+fn attach_nearest(
+    pts: &[[f64; 2]],
+    near: &mut Option<Nearest>,
+    spare: &mut Vec<u32>,
+    order: &[u32],
+    in_tree: &[bool],
+    deg: &[u32],
+    maxdeg: usize,
+) -> Option<(u32, u32)> {
+    let (grid, outside, seen) = near.get_or_insert_with(|| {
+        let grid = Grid::new(pts, 2.0);
+        let outside = (0..grid.cell_count())
+            .map(|c| grid.cell_items(c).len() as u32)
+            .collect();
+        (grid, outside, 0)
+    });
+    for &v in &order[*seen..] {
+        outside[grid.cell_of(pts[v as usize])] -= 1;
+        spare.push(v);
+    }
+    *seen = order.len();
+    spare.retain(|&u| (deg[u as usize] as usize) < maxdeg);
+    let mut best: Option<(f64, u32, u32)> = None;
+    for &u in spare.iter() {
+        let p = pts[u as usize];
+        if let Some(v) = grid.nearest_alive(pts, p, outside, |j| !in_tree[j]) {
+            let q = pts[v];
+            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+            let v = v as u32;
+            let better = best.is_none_or(|(bd, bv, bu)| {
+                d2.total_cmp(&bd).then(v.cmp(&bv)).then(u.cmp(&bu)) == Ordering::Less
+            });
+            if better {
+                best = Some((d2, v, u));
+            }
+        }
+    }
+    best.map(|(_, v, u)| (u, v))
 }
 
 /// Which side of a just-removed tree edge points are on.
@@ -745,5 +897,230 @@ mod tests {
             assert!(fast.off_direction_before > 0 && fast.replaced > 0);
             assert!(same_output(&fast, &slow), "seed {seed}");
         }
+    }
+
+    /// Checks a tree plan against the bare definition: n − 1 edges, no
+    /// cycle (so one spanning tree), every point reached, no point with
+    /// more than `cap` edges, and every stitch a candidate pair or a
+    /// stitch bridge (anything else must be a jump).
+    fn assert_capped_spanning_tree(
+        points: usize,
+        edges: &[PlanEdge],
+        cap: usize,
+        is_stitch_link: impl Fn(usize, usize) -> bool,
+        what: &str,
+    ) {
+        assert_eq!(edges.len() + 1, points, "{what}: edge count");
+        let mut uf = graph::UnionFind::new(points);
+        let mut degree = vec![0usize; points];
+        for e in edges {
+            assert!(uf.union(e.from, e.to), "{what}: cycle at {e:?}");
+            degree[e.from] += 1;
+            degree[e.to] += 1;
+            if e.kind == EdgeKind::Stitch {
+                assert!(
+                    is_stitch_link(e.from, e.to),
+                    "{what}: {e:?} is no stitch link"
+                );
+            }
+        }
+        let r = uf.find(0);
+        assert!(
+            (0..points).all(|i| uf.find(i) == r),
+            "{what}: not every point reached"
+        );
+        let worst = degree.iter().max().copied().unwrap_or(0);
+        assert!(worst <= cap, "{what}: a point has {worst} edges, cap {cap}");
+    }
+
+    #[test]
+    fn cap_two_growth_reaches_every_point_on_sparse_points() {
+        // Sparse points (20–200 on 100 × 100 mm, small radius, few
+        // neighbours) under a cap of 2: the plain growth strands points
+        // here (their only link a bridge to a full point), which once
+        // came out as "tree growth reached 28 of 29 points".
+        let mut stranded = 0;
+        for seed in 0..60u64 {
+            let n = 20 + (seed as usize * 37) % 180;
+            let radius = 1.5 + (seed % 4) as f64;
+            let inst = instance(
+                seed,
+                n,
+                MAPS[seed as usize % MAPS.len()],
+                radius,
+                6,
+                seed % 3 == 0,
+            );
+            for cleanup in [false, true] {
+                let inp = TreeInput {
+                    points: &inst.points,
+                    nb: &inst.nb,
+                    bridges: &inst.bridges,
+                    cost: &inst.cost,
+                    start: seed as usize % n,
+                    max_degree: 2,
+                    cleanup,
+                };
+                let cancel = AtomicBool::new(false);
+                let mut bridge_adj = vec![Vec::new(); n];
+                for b in &inst.bridges {
+                    bridge_adj[b.a].push((b.b as u32, b.kind));
+                    bridge_adj[b.b].push((b.a as u32, b.kind));
+                }
+                // Plans the plain growth finishes are kept as they were,
+                // overfilled points and all; the cap binds the others.
+                let plain = grow(&inp, &bridge_adj, 2, inp.start, false, &cancel).unwrap();
+                let cap = if plain.order.len() < n {
+                    stranded += 1;
+                    2
+                } else {
+                    n
+                };
+                let out =
+                    plan_tree(&inp, &cancel).unwrap_or_else(|e| panic!("seed {seed}, n {n}: {e}"));
+                assert_eq!(out.root, inp.start);
+                let stitch_link = |a: usize, b: usize| {
+                    inst.nb.of(a).contains(&(b as u32))
+                        || inst.bridges.iter().any(|x| {
+                            x.kind == BridgeKind::Stitch
+                                && ((x.a, x.b) == (a, b) || (x.a, x.b) == (b, a))
+                        })
+                };
+                assert_capped_spanning_tree(
+                    n,
+                    &out.edges,
+                    cap,
+                    stitch_link,
+                    &format!("seed {seed}"),
+                );
+            }
+        }
+        assert!(
+            stranded >= 20,
+            "only {stranded} runs exercised the stranded case"
+        );
+    }
+
+    #[test]
+    fn cap_one_refuses_by_naming_max_penetrations() {
+        // One edge per point cannot join three or more points; where the
+        // plain growth does not get through by overfilling, the error must
+        // say which limit and what to do.
+        let mut refused = 0;
+        for seed in 0..20u64 {
+            let inst = instance(seed, 40, "horizontal", 2.0, 6, false);
+            let inp = TreeInput {
+                points: &inst.points,
+                nb: &inst.nb,
+                bridges: &inst.bridges,
+                cost: &inst.cost,
+                start: 0,
+                max_degree: 1,
+                cleanup: false,
+            };
+            if let Err(e) = plan_tree(&inp, &AtomicBool::new(false)) {
+                assert_eq!(
+                    e,
+                    PlanningError::DegreeCap {
+                        max_degree: 1,
+                        points: 40
+                    }
+                );
+                let msg = e.to_string();
+                assert!(
+                    msg.starts_with("max_penetrations:") && msg.contains("raise max_penetrations"),
+                    "{msg}"
+                );
+                refused += 1;
+            }
+        }
+        assert!(refused > 0, "no seed reached the refusal");
+    }
+
+    #[test]
+    fn pipeline_with_four_penetrations_spans_sparse_points() {
+        // The public path: max_penetrations = 4 gives a node cap of 2.
+        let fabric = FabricSize::default();
+        let png = examples::png("concentric", 64).unwrap();
+        let dir = DirectionMap::from_png(&png, fabric, &DecodeLimits::default()).unwrap();
+        let mut stranded = 0;
+        for seed in 0..12u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+            let n = rng.random_range(25..120);
+            let points: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(1.0..99.0), rng.random_range(1.0..99.0)])
+                .collect();
+            let cfg = super::super::PlanningConfig {
+                radius_mm: 4.0,
+                max_neighbours: 6,
+                limits: crate::needle::MachineLimits {
+                    max_penetrations: 4,
+                    ..Default::default()
+                },
+                seed,
+                ..Default::default()
+            };
+            let plan = super::super::plan_stitches(
+                &points,
+                &fabric,
+                Some(&dir),
+                &cfg,
+                &AtomicBool::new(false),
+            )
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            // Whether the plain growth strands points here (then the cap
+            // binds), on the pipeline's own candidate graph.
+            let grid = spatial::Grid::new(&points, 2.0);
+            let none = Boundaries::default();
+            let nb = graph::neighbours(&points, &grid, cfg.radius_mm, cfg.max_neighbours, &none);
+            let bridges = graph::bridges(&points, &nb, &none, cfg.limits.max_stitch_mm);
+            let mut bridge_adj = vec![Vec::new(); n];
+            for b in &bridges {
+                bridge_adj[b.a].push((b.b as u32, b.kind));
+                bridge_adj[b.b].push((b.a as u32, b.kind));
+            }
+            let cost = CostModel {
+                kind: cfg.cost,
+                ln_alpha: cfg.alpha.ln(),
+                ln_beta: cfg.beta.ln(),
+                axis: plan.axis.clone(),
+                omega: plan.omega.clone(),
+            };
+            let inp = TreeInput {
+                points: &points,
+                nb: &nb,
+                bridges: &bridges,
+                cost: &cost,
+                start: plan.root,
+                max_degree: 2,
+                cleanup: true,
+            };
+            let plain = grow(
+                &inp,
+                &bridge_adj,
+                2,
+                plan.root,
+                false,
+                &AtomicBool::new(false),
+            )
+            .unwrap();
+            let cap = if plain.order.len() < n {
+                stranded += 1;
+                2
+            } else {
+                n
+            };
+            // Without a boundary, a stitch is any move the machine can
+            // sew; longer ones must be jumps.
+            let sewable = |a: usize, b: usize| {
+                let (p, q) = (points[a], points[b]);
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() <= cfg.limits.max_stitch_mm
+            };
+            assert_capped_spanning_tree(n, &plan.edges, cap, sewable, &format!("seed {seed}"));
+        }
+        assert!(
+            stranded >= 3,
+            "only {stranded} plans exercised the stranded case"
+        );
     }
 }
