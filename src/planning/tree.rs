@@ -844,7 +844,7 @@ mod tests {
             map in 0usize..MAPS.len(),
             radius in 1.5f64..6.0,
             k in 3usize..33,
-            max_degree in 3usize..9,
+            max_degree in 2usize..9,
             walls in any::<bool>(),
             start in 0.0f64..1.0,
         ) {
@@ -861,15 +861,10 @@ mod tests {
             let cancel = AtomicBool::new(false);
             let fast = plan_tree(&inp, &cancel);
             let slow = plan_tree_with(&inp, &cancel, |off, adj, _| Ok(reference_cleanup(&inp, off, adj)));
-            match (fast, slow) {
-                (Ok(fast), Ok(slow)) => {
-                    prop_assert!(same_output(&fast, &slow), "replaced {} vs {}", fast.replaced, slow.replaced);
-                    prop_assert_eq!(fast.edges.len() + 1, n);
-                }
-                // Growth (shared by both) can starve on sparse points
-                // with a tight degree cap; then both must refuse alike.
-                (fast, slow) => prop_assert_eq!(fast.err(), slow.err()),
-            }
+            // Growth (shared by both) spans under any cap of two or more.
+            let (fast, slow) = (fast.unwrap(), slow.unwrap());
+            prop_assert!(same_output(&fast, &slow), "replaced {} vs {}", fast.replaced, slow.replaced);
+            prop_assert_eq!(fast.edges.len() + 1, n);
         }
     }
 
