@@ -11,7 +11,11 @@
 //! walk's penetrations per point stay under the machine's cap. Stitch
 //! bridges are ordinary candidate edges; jump bridges are taken only when
 //! the stitch frontier is exhausted, so each stitch-connected group is sewn
-//! in one piece.
+//! in one piece. Should that growth strand points (a tight cap, sparse
+//! points whose only link is a bridge to a full point), it is run again
+//! strictly: the cap always holds, and when nothing else is left the
+//! nearest tree point with room is joined to the nearest point outside by
+//! a jump; plans the first growth finishes are never touched.
 //!
 //! Cleanup: for each off-direction stitch (u, v) (more than 45° from n at
 //! u), remove it, take the cheapest reconnection from u or v to a point
@@ -506,6 +510,9 @@ fn grow(
                         || bridge_adj[v]
                             .iter()
                             .any(|b| b.0 as usize == u && b.1 == BridgeKind::Stitch);
+                    // The candidate graph dropped pairs that cross a no-go
+                    // boundary, which this module cannot see: a link
+                    // outside it is trimmed as a jump, never sewn.
                     if !stitch {
                         added_jumps.push((u as u32, v as u32));
                     }
