@@ -277,37 +277,34 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
     }
     let frame = MachineFrame::for_events(cfg.placement, events);
     let limit = frame::MAX_ABS_UNITS as f64;
-    let convert = |e: &NeedleEvent| {
+    use rayon::prelude::*;
+    let out_of_range = |e: &NeedleEvent| {
         let (x, y) = frame.to_machine_f64(e.x, e.y);
-        (x.abs() <= limit && y.abs() <= limit).then_some(MachineEvent {
-            kind: e.kind,
-            x: x as i32,
-            y: y as i32,
-        })
+        x.abs() > limit || y.abs() > limit
     };
-    let machine: Option<Vec<MachineEvent>> = {
-        use rayon::prelude::*;
-        events
-            .par_iter()
-            .with_min_len(1 << 14)
-            .map(convert)
-            .collect()
-    };
-    let Some(machine) = machine else {
-        // Name the first event out of range, whichever thread saw one.
-        let (index, e) = events
-            .iter()
-            .enumerate()
-            .find(|(_, e)| convert(e).is_none())
-            .expect("some event is out of range");
-        let (x, y) = frame.to_machine_f64(e.x, e.y);
+    // Indexed parallel passes: the first offender by index, then a collect
+    // that writes each event in place (no per-thread lists to join).
+    if let Some(index) = events.par_iter().position_first(out_of_range) {
+        let (x, y) = frame.to_machine_f64(events[index].x, events[index].y);
         return Err(ExportError::OutOfRange {
             index,
             x_mm: x / frame::UNITS_PER_MM,
             y_mm: y / frame::UNITS_PER_MM,
             limit_mm: limit / frame::UNITS_PER_MM,
         });
-    };
+    }
+    let machine: Vec<MachineEvent> = events
+        .par_iter()
+        .with_min_len(1 << 14)
+        .map(|e| {
+            let (x, y) = frame.to_machine_f64(e.x, e.y);
+            MachineEvent {
+                kind: e.kind,
+                x: x as i32,
+                y: y as i32,
+            }
+        })
+        .collect();
     Ok(Prepared { machine, frame })
 }
 

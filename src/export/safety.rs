@@ -280,16 +280,15 @@ fn close_run(r: &mut SafetyReport, run_records: &mut usize, stitched: bool, trim
 /// (itself included), and that position. Ties go to the position first in
 /// (cell, position) order, cells of the radius, whichever method counts.
 ///
-/// Positions are integer machine units, so where the stitches' bounding box
-/// is small enough (always for a hoop-sized design in 0.1 mm units) the
-/// count is exact integer geometry on a dense grid: per-row prefix sums of
-/// the penetrations, and for each stitch one difference per row of the
-/// disc (2⌊r⌋ + 1 rows): linear, no sort, a million stitches in a few
-/// milliseconds. Sparse boxes (a few stitches across a huge hoop) fall back
-/// to [`max_penetrations_sweep`].
+/// Positions are integer machine units, so where the stitches are dense
+/// enough (a stitch per 16 cells of their bounding box or more: any fill)
+/// the count is exact integer geometry on a grid: per-row prefix sums of
+/// the penetrations, then every occupied cell's disc count from one pass of
+/// shifted differences per disc row (2⌊r⌋ + 1 rows): linear in the box's
+/// area, no sort, a million stitches in a few milliseconds. Sparser paths
+/// take [`max_penetrations_sweep`].
 fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i32, i32)>) {
     let r = radius_mm * UNITS_PER_MM;
-    let r2 = r * r;
     let mut stitches = events.iter().filter(|e| e.kind == NeedleKind::Stitch);
     let Some(first) = stitches.next() else {
         return (0, None);
@@ -306,23 +305,42 @@ fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i3
     let reach = r.floor() as i64;
     let width = (x1 as i64 - x0 as i64) + 1 + 2 * reach;
     let height = (y1 as i64 - y0 as i64) + 1 + 2 * reach;
-    // One u32 per cell: 16 MiB at most, or 4 cells per stitch.
-    let cap = (1i64 << 22).max(4 * n as i64);
+    // The dense count costs the box's area: worth it from a stitch per 16
+    // cells on (a hoop-sized fill); sparser paths take the sorted sweep.
+    let cap = 16 * n as i64;
     if (width + 1).saturating_mul(height) > cap {
         return max_penetrations_sweep(events, radius_mm);
     }
+    max_penetrations_dense(events, radius_mm, [x0, y0, x1, y1])
+}
+
+/// [`max_penetrations`] on a dense grid over `bounds` (min x, min y, max x,
+/// max y of the stitches).
+fn max_penetrations_dense(
+    events: &[MachineEvent],
+    radius_mm: f64,
+    [x0, y0, x1, y1]: [i32; 4],
+) -> (u32, Option<(i32, i32)>) {
+    let r = radius_mm * UNITS_PER_MM;
+    let r2 = r * r;
+    let reach = r.floor() as i64;
+    let width = (x1 as i64 - x0 as i64) + 1 + 2 * reach;
+    let height = (y1 as i64 - y0 as i64) + 1 + 2 * reach;
     let stride = (width + 1) as usize;
     // prefix[row * stride + c] = penetrations in columns < c of that row.
     let mut prefix = vec![0u32; stride * height as usize];
-    let col = |x: i32| (x as i64 - x0 as i64 + reach) as usize;
-    let row = |y: i32| (y as i64 - y0 as i64 + reach) as usize;
     for e in events.iter().filter(|e| e.kind == NeedleKind::Stitch) {
-        prefix[row(e.y) * stride + col(e.x) + 1] += 1;
+        let c = (e.x as i64 - x0 as i64 + reach) as usize;
+        let rw = (e.y as i64 - y0 as i64 + reach) as usize;
+        prefix[rw * stride + c + 1] += 1;
     }
-    for line in prefix.chunks_exact_mut(stride) {
-        for c in 1..stride {
-            line[c] += line[c - 1];
-        }
+    {
+        use rayon::prelude::*;
+        prefix.par_chunks_exact_mut(stride).for_each(|line| {
+            for c in 1..stride {
+                line[c] += line[c - 1];
+            }
+        });
     }
     // Half-width of the disc on each row offset: the largest w with
     // w² + dy² ≤ r², exactly the all-pairs test on integer offsets.
@@ -343,27 +361,64 @@ fn max_penetrations(events: &[MachineEvent], radius_mm: f64) -> (u32, Option<(i3
             p,
         )
     };
-    let mut best = (0u32, None::<(i32, i32)>);
-    for e in events.iter().filter(|e| e.kind == NeedleKind::Stitch) {
-        let (c, rw) = (col(e.x), row(e.y));
-        let mut count = 0u32;
-        for (dy, &w) in half.iter().enumerate() {
-            count += prefix[(rw + dy) * stride + c + w + 1] - prefix[(rw + dy) * stride + c - w];
-            if dy > 0 {
-                count +=
-                    prefix[(rw - dy) * stride + c + w + 1] - prefix[(rw - dy) * stride + c - w];
+    // Every occupied cell's disc count, row by row: per output row, one
+    // pass of shifted differences over each of the disc's rows (contiguous,
+    // vectorisable), so the cost is the box's area times the disc's rows,
+    // independent of how the stitches are ordered. Rows in parallel, each
+    // keeping its best, merged with the one total order (count, then
+    // position), so the answer does not depend on the split.
+    let better = |a: (u32, Option<(i32, i32)>), b: (u32, Option<(i32, i32)>)| match (a.1, b.1) {
+        (_, None) => a,
+        (None, _) => b,
+        (Some(p), Some(q)) => {
+            if b.0 > a.0 || (b.0 == a.0 && order(q) < order(p)) {
+                b
+            } else {
+                a
             }
         }
-        let p = (e.x, e.y);
-        let better = match best.1 {
-            None => true,
-            Some(q) => count > best.0 || (count == best.0 && order(p) < order(q)),
-        };
-        if better {
-            best = (count, Some(p));
-        }
-    }
-    best
+    };
+    let cols = (x1 as i64 - x0 as i64 + 1) as usize;
+    let rows = (y1 as i64 - y0 as i64 + 1) as usize;
+    let reach = reach as usize;
+    use rayon::prelude::*;
+    (0..rows)
+        .into_par_iter()
+        .fold(
+            || (vec![0u32; cols], (0u32, None::<(i32, i32)>)),
+            |(mut acc, best), k| {
+                let rw = k + reach;
+                let here = &prefix[rw * stride..(rw + 1) * stride];
+                if here[stride - 1] == 0 {
+                    return (acc, best); // no stitch on this row
+                }
+                acc.fill(0);
+                for (dy, &w) in half.iter().enumerate() {
+                    let mut add = |line: &[u32]| {
+                        let hi = &line[reach + w + 1..reach + w + 1 + cols];
+                        let lo = &line[reach - w..reach - w + cols];
+                        for ((a, h), l) in acc.iter_mut().zip(hi).zip(lo) {
+                            *a += h - l;
+                        }
+                    };
+                    add(&prefix[(rw + dy) * stride..(rw + dy + 1) * stride]);
+                    if dy > 0 {
+                        add(&prefix[(rw - dy) * stride..(rw - dy + 1) * stride]);
+                    }
+                }
+                let mut best = best;
+                for (j, &count) in acc.iter().enumerate() {
+                    let c = j + reach;
+                    if here[c + 1] != here[c] {
+                        let p = (x0 + j as i32, y0 + k as i32);
+                        best = better(best, (count, Some(p)));
+                    }
+                }
+                (acc, best)
+            },
+        )
+        .map(|(_, best)| best)
+        .reduce(|| (0, None), better)
 }
 
 /// [`max_penetrations`] for any spread of positions: grid hashing with cells
@@ -530,6 +585,15 @@ mod tests {
             // The dense grid and the sorted sweep agree, ties included.
             assert_eq!(
                 max_penetrations_sweep(&events, radius_mm),
+                (count, Some(at)),
+                "trial {trial}"
+            );
+            let bounds = events.iter().fold(
+                [i32::MAX, i32::MAX, i32::MIN, i32::MIN],
+                |[a, b, c, d], e| [a.min(e.x), b.min(e.y), c.max(e.x), d.max(e.y)],
+            );
+            assert_eq!(
+                max_penetrations_dense(&events, radius_mm, bounds),
                 (count, Some(at)),
                 "trial {trial}"
             );
