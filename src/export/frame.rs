@@ -139,6 +139,12 @@ pub fn split_move(from: (i32, i32), to: (i32, i32), max: i32, mut f: impl FnMut(
     if span == 0 {
         return;
     }
+    if span <= max as i64 {
+        // One step: d·1/1 is d, so skip the two divisions per axis (this
+        // is nearly every stitch of a real path).
+        f(to.0, to.1);
+        return;
+    }
     let n = (span + max as i64 - 1) / max as i64;
     for i in 1..=n {
         // Integer rounding of d·i/n (half away from zero), exact for any size.
