@@ -50,28 +50,29 @@ pub struct MachineFrame {
 impl MachineFrame {
     /// Resolve a placement for an event list (events must be finite).
     pub fn for_events(placement: Placement, events: &[NeedleEvent]) -> MachineFrame {
+        let bounds = events.iter().fold(None, |b: Option<[f64; 4]>, e| {
+            Some(match b {
+                None => [e.x, e.y, e.x, e.y],
+                Some([x0, y0, x1, y1]) => [x0.min(e.x), y0.min(e.y), x1.max(e.x), y1.max(e.y)],
+            })
+        });
+        MachineFrame::for_bounds(placement, bounds)
+    }
+
+    /// Resolve a placement for a design with these bounds (min x, min y,
+    /// max x, max y; `None` for an empty design).
+    pub fn for_bounds(placement: Placement, bounds: Option<[f64; 4]>) -> MachineFrame {
         match placement {
-            Placement::CentreDesign => {
-                let (mut x0, mut y0) = (f64::INFINITY, f64::INFINITY);
-                let (mut x1, mut y1) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-                for e in events {
-                    x0 = x0.min(e.x);
-                    x1 = x1.max(e.x);
-                    y0 = y0.min(e.y);
-                    y1 = y1.max(e.y);
-                }
-                if events.is_empty() {
-                    MachineFrame {
-                        origin_x_mm: 0.0,
-                        origin_y_mm: 0.0,
-                    }
-                } else {
-                    MachineFrame {
-                        origin_x_mm: 0.5 * (x0 + x1),
-                        origin_y_mm: 0.5 * (y0 + y1),
-                    }
-                }
-            }
+            Placement::CentreDesign => match bounds {
+                None => MachineFrame {
+                    origin_x_mm: 0.0,
+                    origin_y_mm: 0.0,
+                },
+                Some([x0, y0, x1, y1]) => MachineFrame {
+                    origin_x_mm: 0.5 * (x0 + x1),
+                    origin_y_mm: 0.5 * (y0 + y1),
+                },
+            },
             Placement::CentreFabric {
                 width_mm,
                 height_mm,

@@ -262,7 +262,55 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
     if events.is_empty() {
         return Err(ExportError::Empty);
     }
-    if !events.iter().all(|e| e.x.is_finite() & e.y.is_finite()) {
+    use rayon::prelude::*;
+    // One parallel pass: are all coordinates finite, and the bounds.
+    let (finite, bounds) = events
+        .par_iter()
+        .with_min_len(1 << 14)
+        .fold(
+            || {
+                (
+                    true,
+                    [
+                        f64::INFINITY,
+                        f64::INFINITY,
+                        f64::NEG_INFINITY,
+                        f64::NEG_INFINITY,
+                    ],
+                )
+            },
+            |(ok, [x0, y0, x1, y1]), e| {
+                (
+                    ok & e.x.is_finite() & e.y.is_finite(),
+                    [x0.min(e.x), y0.min(e.y), x1.max(e.x), y1.max(e.y)],
+                )
+            },
+        )
+        .reduce(
+            || {
+                (
+                    true,
+                    [
+                        f64::INFINITY,
+                        f64::INFINITY,
+                        f64::NEG_INFINITY,
+                        f64::NEG_INFINITY,
+                    ],
+                )
+            },
+            |(a, p), (b, q)| {
+                (
+                    a & b,
+                    [
+                        p[0].min(q[0]),
+                        p[1].min(q[1]),
+                        p[2].max(q[2]),
+                        p[3].max(q[3]),
+                    ],
+                )
+            },
+        );
+    if !finite {
         for (index, e) in events.iter().enumerate() {
             for (field, value) in [("x", e.x), ("y", e.y)] {
                 if !value.is_finite() {
@@ -275,9 +323,9 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
             }
         }
     }
-    let frame = MachineFrame::for_events(cfg.placement, events);
+    // events is not empty here, so the bounds are real.
+    let frame = MachineFrame::for_bounds(cfg.placement, Some(bounds));
     let limit = frame::MAX_ABS_UNITS as f64;
-    use rayon::prelude::*;
     let out_of_range = |e: &NeedleEvent| {
         let (x, y) = frame.to_machine_f64(e.x, e.y);
         x.abs() > limit || y.abs() > limit
