@@ -264,21 +264,20 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
     }
     use rayon::prelude::*;
     // One parallel pass: are all coordinates finite, and the bounds.
+    const NO_BOUNDS: (bool, [f64; 4]) = (
+        true,
+        [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ],
+    );
     let (finite, bounds) = events
         .par_iter()
         .with_min_len(1 << 14)
         .fold(
-            || {
-                (
-                    true,
-                    [
-                        f64::INFINITY,
-                        f64::INFINITY,
-                        f64::NEG_INFINITY,
-                        f64::NEG_INFINITY,
-                    ],
-                )
-            },
+            || NO_BOUNDS,
             |(ok, [x0, y0, x1, y1]), e| {
                 (
                     ok & e.x.is_finite() & e.y.is_finite(),
@@ -287,17 +286,7 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
             },
         )
         .reduce(
-            || {
-                (
-                    true,
-                    [
-                        f64::INFINITY,
-                        f64::INFINITY,
-                        f64::NEG_INFINITY,
-                        f64::NEG_INFINITY,
-                    ],
-                )
-            },
+            || NO_BOUNDS,
             |(a, p), (b, q)| {
                 (
                     a & b,
