@@ -28,6 +28,7 @@ mod lattice;
 pub mod model;
 mod newton;
 pub mod render;
+mod start;
 mod stepping;
 mod stiffness;
 

@@ -133,31 +133,40 @@ const MAX_ROT_SQ: f64 = 50.0;
 /// sin t / t and (1 − cos t)/t² as functions of s = t², with their first
 /// two derivatives in s, by their Taylor series (exact to round-off for
 /// s ≤ MAX_ROT_SQ, and smooth at s = 0 where the closed forms are not).
-fn rot_coeffs(s: f64) -> ([f64; 3], [f64; 3]) {
+pub(crate) fn rot_coeffs(s: f64) -> ([f64; 3], [f64; 3]) {
     let mut a = [0.0; 3];
     let mut b = [0.0; 3];
-    // term k: (−1)^k s^k / (2k+1)!  and  (−1)^k s^k / (2k+2)!
+    // term k: (−1)^k s^k / (2k+1)!  and  (−1)^k s^k / (2k+2)!, with the
+    // powers carried from term to term (this runs for every body point at
+    // every energy evaluation).
     let mut fa = 1.0; // 1/(2k+1)!
     let mut fb = 0.5; // 1/(2k+2)!
+    let (mut p0, mut p1, mut p2) = (1.0, 0.0, 0.0); // s^k, k s^(k-1), k(k-1) s^(k-2)
+    let mut pk1 = 0.0; // s^(k-1)
     for k in 0..40 {
         let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
         let kf = k as f64;
-        let p0 = s.powi(k);
-        let p1 = if k >= 1 { kf * s.powi(k - 1) } else { 0.0 };
-        let p2 = if k >= 2 {
-            kf * (kf - 1.0) * s.powi(k - 2)
-        } else {
-            0.0
-        };
         a[0] += sign * fa * p0;
         a[1] += sign * fa * p1;
         a[2] += sign * fa * p2;
         b[0] += sign * fb * p0;
         b[1] += sign * fb * p1;
         b[2] += sign * fb * p2;
+        // Past the largest term (k > s) the terms only shrink: stop once
+        // they are below round-off of the O(1) sums.
+        if kf > s && fa * (p0 + p1 + p2) < 1e-20 {
+            break;
+        }
         let n = 2.0 * kf + 2.0;
         fa /= n * (n + 1.0);
         fb /= (n + 1.0) * (n + 2.0);
+        // Next term k + 1: s^(k+1), (k+1) s^k, (k+1) k s^(k-1).
+        let pk2 = pk1;
+        pk1 = p0;
+        p0 *= s;
+        let k1 = kf + 1.0;
+        p1 = k1 * pk1;
+        p2 = k1 * kf * pk2;
     }
     (a, b)
 }
@@ -426,6 +435,9 @@ impl Model {
         };
         let mut cz = -body.lowest_z();
         if let Some(g) = &self.grid {
+            // On the given shape, not above the flat sheet: a sagging cloth
+            // lies below z = 0, and a body left there would free-fall.
+            cz = f64::NEG_INFINITY;
             let n = g.n;
             for t in &body.tips {
                 let p: [f64; 3] = body.world([0.0; 3], *t);
@@ -457,6 +469,9 @@ impl Model {
                     cz = cz.max(zmax - (bx.center[2] - bx.half[2]) + 1e-9);
                 }
             }
+        }
+        if !cz.is_finite() {
+            cz = -body.lowest_z();
         }
         State {
             x,

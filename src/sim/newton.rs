@@ -30,6 +30,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, Par, Side};
 
 use super::model::{HessianKind, Model, Pattern, State};
+use super::start;
 use super::{NewtonConfig, SimError, SolverKind};
 
 /// Reusable per-thread buffers: the Hessian pattern, its symbolic
@@ -40,7 +41,8 @@ use super::{NewtonConfig, SimError, SolverKind};
 #[derive(Default)]
 pub struct Workspace {
     cache: Option<Cached>,
-    /// For the cloth-alone warm start of a body scenario.
+    /// For settling the body on the frozen start shape (module `start`).
+    body: Option<Box<Workspace>>,
     cloth: Option<Box<Workspace>>,
 }
 
@@ -253,6 +255,7 @@ pub fn solve(
         it += 1;
         let mut kind = HessianKind::Exact;
         let mut shift = mu;
+
         loop {
             m.hessian(k, &s, kind, &cache.pattern, &mut cache.vals);
             if shift > 0.0 {
@@ -350,9 +353,13 @@ pub fn solve(
     })
 }
 
-/// The flat start for a cloth alone; with a body, the cloth's own
-/// equilibrium with the body set level on it: the body then only has to
-/// settle, instead of falling through a sheet that is still sagging.
+/// Scaled residual to which the warm-start stages are solved.
+const WARM_TOL: f64 = 1e-3;
+
+/// The start when the caller gives none (module `start`): the scaled
+/// membrane shape under the loads, and with a body its pose settled on that
+/// shape (a three-DoF solve against the frozen cloth), so that the coupled
+/// solve begins with the body's weight already carried by its contacts.
 fn warm_start(
     ws: &mut Workspace,
     m: &Model,
@@ -361,13 +368,37 @@ fn warm_start(
     cancel: Option<&AtomicBool>,
 ) -> Result<State, SimError> {
     if m.body.is_none() {
-        return Ok(m.initial_state());
+        let x = start::cloth_shape(m, k);
+        return Ok(State { x, b: [0.0; 3] });
     }
-    let mut cloth = m.clone();
-    cloth.body = None;
+    // A start needs no more than a few digits: the coupled solve refines
+    // it (and the quadratic tail of these solves is what a tight
+    // tolerance would add).
+    let rough = NewtonConfig {
+        tol: cfg.tol.max(WARM_TOL),
+        ..cfg.clone()
+    };
+    let cfg = &rough;
+    // The cloth under the body's weight, carried at its contact points.
+    let cloth = start::loaded_cloth(m);
     let ws_cloth = ws.cloth.get_or_insert_with(Box::default);
-    let sol = solve(ws_cloth, &cloth, k, cfg, None, cancel)?;
-    Ok(m.place_body(sol.state.x))
+    let s0 = State {
+        x: start::cloth_shape(&cloth, k),
+        b: [0.0; 3],
+    };
+    let x = solve(ws_cloth, &cloth, k, cfg, Some(s0), cancel)?.state.x;
+    let frozen = start::frozen_cloth(m, &x);
+    let placed = frozen.place_body(x);
+    let ws_body = ws.body.get_or_insert_with(Box::default);
+    let b = match solve(ws_body, &frozen, k, cfg, Some(placed.clone()), cancel) {
+        Ok(sol) => sol.state.b,
+        Err(SimError::Cancelled) => return Err(SimError::Cancelled),
+        // The body found no rest on the frozen shape (it can only slide
+        // off an edge): start it level on the cloth and let the coupled
+        // solve settle it.
+        Err(_) => placed.b,
+    };
+    Ok(State { x: placed.x, b })
 }
 
 /// Solve H λ = rhs with the exact Hessian at `s` (the adjoint system).

@@ -385,12 +385,14 @@ fn last_newton_iterations_converge_quadratically() {
         let n = h.len();
         assert!(n >= 3);
         // The last steps: r_{k+1} ≤ C r_k² once r_k < 1, down to the
-        // round-off floor of the scaled residual (≈ 1e-10: 5e-13 N here).
+        // round-off floor of the scaled residual: positions carry
+        // ε·|x| ≈ 2.2e-16 m of round-off, times the ≈ 8 · 500 N/m of
+        // springs at a particle, over its weight 5.45e-3 N: ≈ 1.6e-10.
         let mut checked = 0;
         for w in h[n - 4..].windows(2) {
             if w[0] < 1.0 {
                 checked += 1;
-                assert!(w[1] <= 10.0 * w[0] * w[0] + 1e-10, "{}: {h:?}", r.scenario);
+                assert!(w[1] <= 10.0 * w[0] * w[0] + 5e-10, "{}: {h:?}", r.scenario);
             }
         }
         assert!(checked >= 2, "{}: {h:?}", r.scenario);
@@ -719,7 +721,11 @@ fn adjoint_matches_finite_differences() {
     check.extend([17, 101, 250]);
     let gmax = grad[order[0]].abs();
     for &s in &check {
-        let dk = 1e-4 * k[s];
+        // 1e-3: the central difference's truncation error is ~1e-6
+        // relative, while each solve's own tolerance (1e-11 of a particle's
+        // weight) would swamp a smaller step on the weakly sensitive
+        // springs.
+        let dk = 1e-3 * k[s];
         let mut kp = k.clone();
         kp[s] += dk;
         let mut km = k.clone();
@@ -787,4 +793,109 @@ fn render_draws_cloth_and_body() {
     let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
     assert!(brown > 2000, "body pixels {brown}");
     assert!(non_white > 900 * 700 / 4, "drawn pixels {non_white}");
+}
+
+#[test]
+fn rotation_series_matches_closed_forms_and_their_derivatives() {
+    // a(s) = sin t / t and b(s) = (1 − cos t)/t² with s = t², their first
+    // derivatives in closed form, the second by central differences of
+    // those.
+    let closed = |s: f64| {
+        let t = s.sqrt();
+        let (sn, cs) = t.sin_cos();
+        [
+            sn / t,
+            (t * cs - sn) / (2.0 * t * s),
+            (1.0 - cs) / s,
+            (t * sn - 2.0 * (1.0 - cs)) / (2.0 * s * s),
+        ]
+    };
+    for &s in &[1e-3, 0.01, 0.3, 1.0, 2.5, 9.0, 20.0, 49.0] {
+        let (a, b) = model::rot_coeffs(s);
+        let c = closed(s);
+        // The closed forms cancel near s = 0: wider steps there.
+        let h = if s < 1.0 { 0.1 * s } else { 1e-4 * s };
+        let (cp, cm) = (closed(s + h), closed(s - h));
+        for (got, v, d) in [(a, c[0], c[1]), (b, c[2], c[3])] {
+            assert!((got[0] - v).abs() < 1e-13, "s = {s}: {} vs {v}", got[0]);
+            assert!((got[1] - d).abs() < 1e-10, "s = {s}: d1 {} vs {d}", got[1]);
+        }
+        let d2 = [(cp[1] - cm[1]) / (2.0 * h), (cp[3] - cm[3]) / (2.0 * h)];
+        for (got, want) in [(a[2], d2[0]), (b[2], d2[1])] {
+            assert!((got - want).abs() < 1e-6, "s = {s}: d2 {got} vs {want}");
+        }
+    }
+    // At s = 0 the series' constant terms: 1, 1/2 and their derivatives
+    // −1/6, −1/24 and 2/120, 2/720.
+    let (a, b) = model::rot_coeffs(0.0);
+    assert_eq!(a[0], 1.0);
+    assert_eq!(b[0], 0.5);
+    assert!((a[1] + 1.0 / 6.0).abs() < 1e-16 && (b[1] + 1.0 / 24.0).abs() < 1e-16);
+    assert!((a[2] - 2.0 / 120.0).abs() < 1e-16 && (b[2] - 2.0 / 720.0).abs() < 1e-16);
+}
+
+#[test]
+fn a_body_is_placed_on_a_sagging_cloth_not_above_the_flat_sheet() {
+    let input = SimInput::new(Scenario::table());
+    let m = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+    // A cloth sagging 10 cm everywhere inside the border.
+    let x: Vec<[f64; 3]> = m
+        .rest
+        .iter()
+        .enumerate()
+        .map(|(p, r)| [r[0], r[1], if m.is_pinned(p) { 0.0 } else { -0.1 }])
+        .collect();
+    let s = m.place_body(x);
+    let body = m.body.as_ref().unwrap();
+    // The lowest tip bottom rests on the sheet at −0.1 m; none is below.
+    let bottoms: Vec<f64> = body
+        .tips
+        .iter()
+        .map(|t| {
+            let p: [f64; 3] = body.world(s.b, *t);
+            p[2] - body.tip_radius
+        })
+        .collect();
+    let lowest = bottoms.iter().cloned().fold(f64::INFINITY, f64::min);
+    let highest = bottoms.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    // Level, the long legs touching and the short ones 3 cm above.
+    assert!((lowest + 0.1).abs() < 1e-12, "lowest tip bottom {lowest}");
+    assert!((highest - lowest - 0.03).abs() < 1e-12, "highest {highest}");
+}
+
+#[test]
+fn the_start_shape_is_no_worse_than_flat_and_leads_to_the_same_equilibrium() {
+    for pins in [
+        PinSet::Border,
+        PinSet::Corners,
+        PinSet::Edges(vec![Edge::Left, Edge::Right]),
+    ] {
+        let mut input = SimInput::new(Scenario::Cloth);
+        input.cloth.lattice = 12;
+        input.cloth.pins = pins.clone();
+        let k = spring_stiffness(&input).unwrap();
+        let m = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+        let flat = m.initial_state();
+        let shaped = State {
+            x: start::cloth_shape(&m, &k),
+            b: [0.0; 3],
+        };
+        assert!(m.energy(&k, &shaped) <= m.energy(&k, &flat), "{pins:?}");
+        let from_flat = solve_model(&m, &k, 1e-10, Some(flat));
+        let from_shape = solve_model(&m, &k, 1e-10, Some(shaped));
+        let dx = from_flat
+            .state
+            .x
+            .iter()
+            .zip(&from_shape.state.x)
+            .map(|(a, b)| super::model::norm(super::model::sub(*a, *b)))
+            .fold(0.0f64, f64::max);
+        assert!(dx < 1e-8, "{pins:?}: equilibria differ by {dx} m");
+        assert!(
+            from_shape.iterations <= from_flat.iterations,
+            "{pins:?}: {} iterations from the shape, {} from flat",
+            from_shape.iterations,
+            from_flat.iterations
+        );
+    }
 }
