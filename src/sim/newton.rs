@@ -26,7 +26,7 @@ use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, Par, Side};
 
 use super::model::{HessianKind, Model, Pattern, State};
@@ -49,6 +49,9 @@ pub struct Workspace {
 struct Cached {
     key: PatternKey,
     pattern: Pattern,
+    /// The pattern as faer's structure, validated once here (re-checking
+    /// its row indices on every factorisation cost ~1 % of a solve).
+    sym: SymbolicSparseColMat<usize>,
     symbolic: SymbolicCholesky<usize>,
     diag: Vec<usize>,
     vals: Vec<f64>,
@@ -106,6 +109,13 @@ impl Workspace {
             let symbolic =
                 factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params)
                     .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
+            let owned = SymbolicSparseColMat::new_checked(
+                n,
+                n,
+                pattern.col_ptr.clone(),
+                None,
+                pattern.row_idx.clone(),
+            );
             let diag = (0..n).map(|i| pattern.slot(i, i)).collect();
             let vals = vec![0.0; pattern.nnz()];
             let l_values = vec![0.0; symbolic.len_val()];
@@ -118,6 +128,7 @@ impl Workspace {
             self.cache = Some(Cached {
                 key,
                 pattern,
+                sym: owned,
                 symbolic,
                 diag,
                 vals,
@@ -133,15 +144,7 @@ impl Cached {
     /// Factor the current values; false when not positive definite.
     /// Sequential on purpose: populations are parallel one level up.
     fn factor(&mut self) -> bool {
-        let n = self.pattern.n;
-        let sym = SymbolicSparseColMatRef::new_checked(
-            n,
-            n,
-            &self.pattern.col_ptr,
-            None,
-            &self.pattern.row_idx,
-        );
-        let mat = SparseColMatRef::new(sym, &self.vals);
+        let mat = SparseColMatRef::new(self.sym.as_ref(), &self.vals);
         self.symbolic
             .factorize_numeric_llt::<f64>(
                 &mut self.l_values,
