@@ -1,21 +1,31 @@
 //! Voronoi cells clipped to the fabric, and their exact ρ-moments.
 //!
-//! The sites are triangulated with spade (plus four far "ghost" sites, so
-//! every real cell is a bounded polygon), each cell is the polygon of the
-//! circumcentres around its site, clipped to the fabric rectangle
-//! (Sutherland–Hodgman), and its mass, first and second moments under the
-//! piecewise-constant pixel density are integrated exactly by Green's
-//! theorem: ∫∫ ρ dA = ∮ P dy with P(x, y) = ∫₀^x ρ(t, y) dt taken from the
-//! per-row prefix sums, split where the boundary crosses pixel rows and
-//! columns; on each piece the integrand is a polynomial of degree ≤ 3, so
-//! Simpson's rule is exact. Cost: O(cell perimeter in pixels) per cell,
-//! independent of how many pixels a cell covers — not O(N × pixels).
+//! Each site's cell is built on its own, already clipped: the fabric
+//! rectangle cut by the perpendicular bisector with every nearby site
+//! (half-plane clipping, as in voro++). Neighbours come from a uniform
+//! bucket grid, nearest ring first; a site farther than twice the cell's
+//! largest vertex distance cannot cut it, which ends the search. No global
+//! triangulation is built — spade's bulk load was serial and the largest
+//! cost of a Lloyd iteration — so cells are built and integrated in
+//! parallel, in bucket order for locality.
+//!
+//! Each cell's mass, first and second moments under the piecewise-constant
+//! pixel density are integrated exactly by Green's theorem: ∫∫ ρ dA = ∮ P dy
+//! with P(x, y) = ∫₀^x ρ(t, y) dt taken from the per-row prefix sums, split
+//! where the boundary crosses pixel rows and columns; on each piece the
+//! integrand is a polynomial of degree ≤ 3, so two-point Gauss–Legendre is exact.
+//! Cost: O(cell perimeter in pixels) per cell, independent of how many
+//! pixels a cell covers — not O(N × pixels).
 //!
 //! Because cells are clipped, a centroid lies inside the fabric by
 //! construction: nothing is clamped onto the border (thesis §5.1.1).
 //!
+//! [`cell_moments_by_polygon`] is the independent slow path the fast one is
+//! tested against: spade's Delaunay triangulation (with four far ghost
+//! sites), cells as polygons of circumcentres, Sutherland–Hodgman clipping.
+//!
 //! Not a general Voronoi library: it only computes what Lloyd-type
-//! iterations need (moments per site), for sites strictly inside the fabric.
+//! iterations need (moments per site).
 
 use super::grid::Grid;
 use rayon::prelude::*;
@@ -65,15 +75,6 @@ impl Moments {
         self.sxx += o.sxx;
         self.syy += o.syy;
         self.sxy += o.sxy;
-    }
-
-    fn sub(&mut self, o: &Moments) {
-        self.m -= o.m;
-        self.mx -= o.mx;
-        self.my -= o.my;
-        self.sxx -= o.sxx;
-        self.syy -= o.syy;
-        self.sxy -= o.sxy;
     }
 
     fn scale(&mut self, s: f64) {
@@ -147,148 +148,274 @@ fn triangulate(
 /// Moments of every site's clipped Voronoi cell. A site that coincides with
 /// an earlier one gets an empty cell (zero moments).
 pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, TessellationError> {
-    let (wmm, hmm) = (grid.width_mm, grid.height_mm);
-    let (tri, centres) = triangulate(sites, wmm, hmm)?;
-    // Each Voronoi edge is integrated once, added to the cell on its left
-    // and subtracted from the cell on its right (they traverse it in
-    // opposite directions). Of the fabric's border only the right side
-    // x = W contributes: the integrands vanish at x = 0 and dy = 0 on the
-    // top and bottom.
-    let edges: Vec<_> = tri.fixed_undirected_edges().collect();
-    let per_edge: Vec<(u32, u32, Moments, [f64; 2])> = edges
-        .par_iter()
-        .filter_map(|&ue| {
-            let d = tri.directed_edge(ue.as_directed());
-            let (i, j) = (d.from().data().idx, d.to().data().idx);
-            if i == GHOST && j == GHOST {
-                return None;
-            }
-            let left = d.face().as_inner()?;
-            let right = d.rev().face().as_inner()?;
-            // Cell i is traversed counter-clockwise: from the circumcentre
-            // of the face right of i→j to the one left of it.
-            let a = centres[right.fix().index()];
-            let b = centres[left.fix().index()];
-            let (a, b, on_right) = clip_segment(a, b, wmm, hmm)?;
-            let mut m = Moments::default();
-            integrate_edge(grid, a, b, &mut m);
-            Some((i, j, m, on_right))
-        })
-        .collect();
-    let mut out = vec![Moments::default(); sites.len()];
-    let mut cuts: Vec<f64> = vec![0.0, hmm];
-    for (i, j, m, on_right) in &per_edge {
-        if *i != GHOST {
-            out[*i as usize].add(m);
-        }
-        if *j != GHOST {
-            out[*j as usize].sub(m);
-        }
-        cuts.extend(on_right.iter().filter(|y| y.is_finite()));
+    if let Some(k) = sites
+        .iter()
+        .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(TessellationError(format!(
+            "site {k} is not finite: {:?}",
+            sites[k]
+        )));
     }
-    cuts.sort_by(f64::total_cmp);
-    for w in cuts.windows(2) {
-        let (ya, yb) = (w[0], w[1]);
-        if yb <= ya {
-            continue;
-        }
-        let probe = Point2::new(wmm, 0.5 * (ya + yb));
-        if let Some(v) = tri.nearest_neighbor(probe)
-            && v.data().idx != GHOST
-        {
-            let mut m = Moments::default();
-            integrate_right_border(grid, ya, yb, &mut m);
-            out[v.data().idx as usize].add(&m);
-        }
+    let (wmm, hmm) = (grid.width_mm, grid.height_mm);
+    let buckets = Buckets::new(sites, wmm, hmm);
+    // Cells in bucket order: neighbouring cells read the same buckets, so
+    // the lookups stay in cache.
+    let mut sorted = vec![Moments::default(); sites.len()];
+    sorted.par_chunks_mut(CHUNK).enumerate().for_each_init(
+        CellScratch::default,
+        |scratch, (chunk, out)| {
+            for (k, m) in out.iter_mut().enumerate() {
+                if buckets.cell(chunk * CHUNK + k, wmm, hmm, scratch) {
+                    *m = integrate_polygon(grid, &scratch.poly);
+                }
+            }
+        },
+    );
+    let mut out = vec![Moments::default(); sites.len()];
+    for (m, &i) in sorted.iter().zip(&buckets.order) {
+        out[i as usize] = *m;
     }
     Ok(out)
 }
 
-/// Clip segment ab to [0, w] × [0, h] (Liang–Barsky). Returns the clipped
-/// segment and the y of any end that was cut at x = w (NaN otherwise).
-fn clip_segment(
-    a: [f64; 2],
-    b: [f64; 2],
-    w: f64,
-    h: f64,
-) -> Option<([f64; 2], [f64; 2], [f64; 2])> {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    let (mut cut0, mut cut1) = (false, false);
-    // (p, q, is the x = w side)
-    for (p, q, right) in [
-        (-dx, a[0], false),
-        (dx, w - a[0], true),
-        (-dy, a[1], false),
-        (dy, h - a[1], false),
-    ] {
-        if p == 0.0 {
-            if q < 0.0 {
-                return None;
-            }
-            continue;
-        }
-        let r = q / p;
-        if p < 0.0 {
-            if r > t1 {
-                return None;
-            }
-            if r > t0 {
-                t0 = r;
-                cut0 = right;
-            }
-        } else {
-            if r < t0 {
-                return None;
-            }
-            if r < t1 {
-                t1 = r;
-                cut1 = right;
-            }
-        }
-    }
-    if t1 <= t0 {
-        return None;
-    }
-    let mut pa = [a[0] + t0 * dx, a[1] + t0 * dy];
-    let mut pb = [a[0] + t1 * dx, a[1] + t1 * dy];
-    for (p, cut) in [(&mut pa, cut0), (&mut pb, cut1)] {
-        p[0] = p[0].clamp(0.0, w);
-        p[1] = p[1].clamp(0.0, h);
-        if cut {
-            p[0] = w;
-        }
-    }
-    let ys = [
-        if cut0 { pa[1] } else { f64::NAN },
-        if cut1 { pb[1] } else { f64::NAN },
-    ];
-    Some((pa, pb, ys))
+/// Cells per rayon task: enough to amortise the scheduling.
+const CHUNK: usize = 256;
+
+/// The sites sorted into a uniform grid of square buckets (counting sort),
+/// about two sites per bucket, with a summed-area table of the counts so
+/// that an empty ring of buckets is skipped in O(1).
+struct Buckets {
+    x0: f64,
+    y0: f64,
+    side: f64,
+    nx: usize,
+    ny: usize,
+    /// Bucket b holds sorted sites start[b]..start[b + 1] (row-major).
+    start: Vec<u32>,
+    /// Positions in bucket order, and their original indices.
+    pos: Vec<[f64; 2]>,
+    order: Vec<u32>,
+    /// (nx + 1) × (ny + 1) counts of buckets [0, i) × [0, j).
+    sat: Vec<u32>,
 }
 
-/// ∫ over x = W, y from ya up to yb, of (P, Q, R, yP, y²P, yQ) dy: row
-/// totals are constant within a pixel row, so each row piece is exact.
-fn integrate_right_border(grid: &Grid, ya: f64, yb: f64, acc: &mut Moments) {
-    let ph = grid.px_h;
-    let j0 = ((ya / ph).floor().max(0.0) as usize).min(grid.h - 1);
-    let j1 = ((yb / ph).ceil().max(1.0) as usize).min(grid.h);
-    for j in j0..j1 {
-        let lo = ya.max(j as f64 * ph);
-        let hi = yb.min((j + 1) as f64 * ph);
-        if hi <= lo {
-            continue;
+/// Per-thread buffers of the cell construction.
+#[derive(Default)]
+struct CellScratch {
+    poly: Vec<[f64; 2]>,
+    tmp: Vec<[f64; 2]>,
+    /// Candidate neighbours of one ring: (squared distance, sorted index).
+    cand: Vec<(f64, u32)>,
+}
+
+/// Most buckets per axis (bounds the tables for extreme aspect ratios).
+const MAX_BUCKETS_PER_AXIS: f64 = 4096.0;
+
+impl Buckets {
+    fn new(sites: &[[f64; 2]], wmm: f64, hmm: f64) -> Buckets {
+        // The grid spans the fabric and every site (sites outside the
+        // fabric still bound the cells of sites inside).
+        let (mut x0, mut y0, mut x1, mut y1) = (0.0f64, 0.0f64, wmm, hmm);
+        for p in sites {
+            x0 = x0.min(p[0]);
+            y0 = y0.min(p[1]);
+            x1 = x1.max(p[0]);
+            y1 = y1.max(p[1]);
         }
-        let [c, d, e, _] = grid.rows[j * (grid.w + 1) + grid.w];
-        let l = hi - lo;
-        let y1 = (hi * hi - lo * lo) / 2.0;
-        let y2 = (hi * hi * hi - lo * lo * lo) / 3.0;
-        acc.m += c * l;
-        acc.mx += d * l;
-        acc.my += c * y1;
-        acc.sxx += e * l;
-        acc.syy += c * y2;
-        acc.sxy += d * y1;
+        let bw = (x1 - x0).max(f64::MIN_POSITIVE);
+        let bh = (y1 - y0).max(f64::MIN_POSITIVE);
+        let n = sites.len().max(1) as f64;
+        // Two sites per bucket on average: the 3 × 3 block around a site
+        // then holds its Voronoi neighbours in the common case.
+        let side = (2.0 * bw * bh / n)
+            .sqrt()
+            .max(bw / MAX_BUCKETS_PER_AXIS)
+            .max(bh / MAX_BUCKETS_PER_AXIS);
+        let nx = ((bw / side).ceil() as usize).max(1);
+        let ny = ((bh / side).ceil() as usize).max(1);
+        let bucket_of = |p: &[f64; 2]| -> usize {
+            let i = (((p[0] - x0) / side) as usize).min(nx - 1);
+            let j = (((p[1] - y0) / side) as usize).min(ny - 1);
+            j * nx + i
+        };
+        let mut start = vec![0u32; nx * ny + 1];
+        let keys: Vec<u32> = sites.iter().map(|p| bucket_of(p) as u32).collect();
+        for &b in &keys {
+            start[b as usize + 1] += 1;
+        }
+        for b in 0..nx * ny {
+            start[b + 1] += start[b];
+        }
+        let mut fill = start.clone();
+        let mut order = vec![0u32; sites.len()];
+        for (k, &b) in keys.iter().enumerate() {
+            order[fill[b as usize] as usize] = k as u32;
+            fill[b as usize] += 1;
+        }
+        let pos = order.iter().map(|&k| sites[k as usize]).collect();
+        let mut sat = vec![0u32; (nx + 1) * (ny + 1)];
+        for j in 0..ny {
+            let mut run = 0u32;
+            for i in 0..nx {
+                let b = j * nx + i;
+                run += start[b + 1] - start[b];
+                sat[(j + 1) * (nx + 1) + i + 1] = sat[j * (nx + 1) + i + 1] + run;
+            }
+        }
+        Buckets {
+            x0,
+            y0,
+            side,
+            nx,
+            ny,
+            start,
+            pos,
+            order,
+            sat,
+        }
     }
+
+    /// Sites in buckets [i0, i1) × [j0, j1).
+    fn count(&self, i0: usize, j0: usize, i1: usize, j1: usize) -> u32 {
+        let s = |i: usize, j: usize| self.sat[j * (self.nx + 1) + i];
+        s(i1, j1) + s(i0, j0) - s(i0, j1) - s(i1, j0)
+    }
+
+    /// The clipped cell of sorted site `s` into `scratch.poly` (absolute
+    /// coordinates, in the orientation of the fabric rectangle as listed
+    /// here). False when the cell is empty.
+    ///
+    /// Half-plane clipping (as in voro++): start from the fabric rectangle
+    /// and cut by the bisector with each nearby site, nearest ring of
+    /// buckets first and nearest site first within a ring. A site farther
+    /// than twice the cell's largest vertex distance cannot cut it, so the
+    /// search stops once every unvisited bucket lies beyond that radius.
+    fn cell(&self, s: usize, wmm: f64, hmm: f64, scratch: &mut CellScratch) -> bool {
+        let p = self.pos[s];
+        let poly = &mut scratch.poly;
+        poly.clear();
+        poly.extend_from_slice(&[[0.0, 0.0], [wmm, 0.0], [wmm, hmm], [0.0, hmm]]);
+        let mut r2 = radius2(poly, p);
+        let ci = (((p[0] - self.x0) / self.side) as usize).min(self.nx - 1);
+        let cj = (((p[1] - self.y0) / self.side) as usize).min(self.ny - 1);
+        let me = self.order[s];
+        // Rings of Chebyshev distance 0 and 1 are visited together.
+        let mut ring = 1usize;
+        let mut lo = 0usize;
+        loop {
+            let (i0, j0) = (ci.saturating_sub(ring), cj.saturating_sub(ring));
+            let (i1, j1) = ((ci + ring + 1).min(self.nx), (cj + ring + 1).min(self.ny));
+            let inner = if lo == 0 {
+                0
+            } else {
+                let (a0, b0) = (ci.saturating_sub(lo - 1), cj.saturating_sub(lo - 1));
+                let (a1, b1) = ((ci + lo).min(self.nx), (cj + lo).min(self.ny));
+                self.count(a0, b0, a1, b1)
+            };
+            if self.count(i0, j0, i1, j1) > inner {
+                scratch.cand.clear();
+                for j in j0..j1 {
+                    let dj = j.abs_diff(cj);
+                    for i in i0..i1 {
+                        if dj.max(i.abs_diff(ci)) < lo {
+                            continue;
+                        }
+                        let b = j * self.nx + i;
+                        for t in self.start[b]..self.start[b + 1] {
+                            let q = self.pos[t as usize];
+                            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                            if t as usize != s && d2 < 4.0 * r2 {
+                                scratch.cand.push((d2, t));
+                            }
+                        }
+                    }
+                }
+                scratch.cand.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+                for &(d2, t) in &scratch.cand {
+                    if d2 >= 4.0 * r2 {
+                        break;
+                    }
+                    if d2 == 0.0 {
+                        // Coincident sites: the earlier one keeps the cell.
+                        if self.order[t as usize] < me {
+                            poly.clear();
+                            return false;
+                        }
+                        continue;
+                    }
+                    if clip_bisector(poly, &mut scratch.tmp, p, self.pos[t as usize]) {
+                        if poly.len() < 3 {
+                            poly.clear();
+                            return false;
+                        }
+                        r2 = radius2(poly, p);
+                    }
+                }
+            }
+            // Unvisited sites lie outside the visited block; its sides at
+            // the edge of the grid have nothing beyond them.
+            let mut gap = f64::INFINITY;
+            if i0 > 0 {
+                gap = gap.min(p[0] - (self.x0 + i0 as f64 * self.side));
+            }
+            if j0 > 0 {
+                gap = gap.min(p[1] - (self.y0 + j0 as f64 * self.side));
+            }
+            if i1 < self.nx {
+                gap = gap.min(self.x0 + i1 as f64 * self.side - p[0]);
+            }
+            if j1 < self.ny {
+                gap = gap.min(self.y0 + j1 as f64 * self.side - p[1]);
+            }
+            if gap.is_infinite() || gap * gap >= 4.0 * r2 {
+                return poly.len() >= 3;
+            }
+            ring += 1;
+            lo = ring;
+        }
+    }
+}
+
+/// Largest squared distance from `p` to a vertex of `poly`.
+fn radius2(poly: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    poly.iter()
+        .map(|v| (v[0] - p[0]).powi(2) + (v[1] - p[1]).powi(2))
+        .fold(0.0, f64::max)
+}
+
+/// Keep the part of convex `poly` nearer to `p` than to `q`. Returns
+/// whether anything was cut.
+fn clip_bisector(
+    poly: &mut Vec<[f64; 2]>,
+    tmp: &mut Vec<[f64; 2]>,
+    p: [f64; 2],
+    q: [f64; 2],
+) -> bool {
+    // Inside when (v − p)·u ≤ |u|²/2 with u = q − p: measured from p so the
+    // test keeps its precision far from the origin.
+    let u = [q[0] - p[0], q[1] - p[1]];
+    let half = 0.5 * (u[0] * u[0] + u[1] * u[1]);
+    let side = |v: &[f64; 2]| (v[0] - p[0]) * u[0] + (v[1] - p[1]) * u[1] - half;
+    if poly.iter().all(|v| side(v) <= 0.0) {
+        return false;
+    }
+    tmp.clear();
+    let n = poly.len();
+    for k in 0..n {
+        let a = poly[k];
+        let b = poly[(k + 1) % n];
+        let (sa, sb) = (side(&a), side(&b));
+        if sa <= 0.0 {
+            tmp.push(a);
+        }
+        if (sa <= 0.0) != (sb <= 0.0) {
+            let t = sa / (sa - sb);
+            tmp.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+        }
+    }
+    std::mem::swap(poly, tmp);
+    true
 }
 
 /// Moments of every site's clipped cell computed cell by cell (polygon of
@@ -391,82 +518,121 @@ pub fn integrate_polygon(grid: &Grid, poly: &[[f64; 2]]) -> Moments {
     m
 }
 
+/// ⌊x⌋ without a libm call (the baseline x86-64 target has no `roundsd`).
+#[inline]
+fn floor_i(x: f64) -> i64 {
+    let t = x as i64;
+    t - i64::from((t as f64) > x)
+}
+
+/// ⌈x⌉, likewise.
+#[inline]
+fn ceil_i(x: f64) -> i64 {
+    let t = x as i64;
+    t + i64::from((t as f64) < x)
+}
+
 /// ∮ over one edge of (P, Q, R, yP, y²P, yQ) dy, split at pixel lines.
+///
+/// The edge is walked from line crossing to line crossing; the pixel of
+/// each piece follows from the walk (no per-piece division or rounding).
 fn integrate_edge(grid: &Grid, a: [f64; 2], b: [f64; 2], acc: &mut Moments) {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    if dy == 0.0 {
-        return; // dy = 0 along the whole edge: no contribution.
+    // dy = 0 along the whole edge, or x = 0 where P, Q and R vanish (the
+    // fabric's top, bottom and left sides): no contribution.
+    if dy == 0.0 || (a[0] == 0.0 && b[0] == 0.0) {
+        return;
     }
     let (pw, ph) = (grid.px_w, grid.px_h);
-    // Next crossing of a column line / row line, as a parameter t ∈ (0, 1].
-    let col_next = |k: i64| -> f64 { (k as f64 * pw - a[0]) / dx };
-    let row_next = |k: i64| -> f64 { (k as f64 * ph - a[1]) / dy };
-    let (mut ci, cstep) = if dx > 0.0 {
-        ((a[0] / pw).floor() as i64 + 1, 1)
+    let (u, v) = (a[0] / pw, a[1] / ph);
+    let (idx, idy) = (1.0 / dx, 1.0 / dy);
+    // Next column / row line crossed (index), the step along the edge, and
+    // the current pixel column / row (unclamped).
+    let (mut kc, cstep, mut col) = if dx > 0.0 {
+        let k = floor_i(u) + 1;
+        (k, 1, k - 1)
     } else if dx < 0.0 {
-        ((a[0] / pw).ceil() as i64 - 1, -1)
+        let k = ceil_i(u) - 1;
+        (k, -1, k)
     } else {
-        (0, 0)
+        (0, 0, floor_i(u))
     };
-    let (mut rj, rstep) = if dy > 0.0 {
-        ((a[1] / ph).floor() as i64 + 1, 1)
+    let (mut kr, rstep, mut row) = if dy > 0.0 {
+        let k = floor_i(v) + 1;
+        (k, 1, k - 1)
     } else {
-        ((a[1] / ph).ceil() as i64 - 1, -1)
+        let k = ceil_i(v) - 1;
+        (k, -1, k)
     };
     let mut tc = if cstep == 0 {
         f64::INFINITY
     } else {
-        col_next(ci)
+        (kc as f64 * pw - a[0]) * idx
     };
-    let mut tr = row_next(rj);
+    let mut tr = (kr as f64 * ph - a[1]) * idy;
+    let (wmax, hmax) = (grid.w as i64 - 1, grid.h as i64 - 1);
     let mut ta = 0.0;
     let mut part = Moments::default();
     while ta < 1.0 {
         let tb = tc.min(tr).min(1.0);
         if tb > ta {
-            simpson_piece(grid, a, dx, dy, ta, tb, &mut part);
+            let i = col.clamp(0, wmax) as usize;
+            let j = row.clamp(0, hmax) as usize;
+            gauss_piece(grid, i, j, a, dx, dy, ta, tb, &mut part);
             ta = tb;
         }
         if tc <= tb {
-            ci += cstep;
-            tc = col_next(ci);
+            kc += cstep;
+            col += cstep;
+            tc = (kc as f64 * pw - a[0]) * idx;
         }
         if tr <= tb {
-            rj += rstep;
-            tr = row_next(rj);
+            kr += rstep;
+            row += rstep;
+            tr = (kr as f64 * ph - a[1]) * idy;
         }
     }
     acc.add(&part);
 }
 
+/// The piece t ∈ [ta, tb] of the edge a + t·(dx, dy), inside pixel (i, j):
+/// the integrands are polynomials of degree ≤ 3 in t, so two-point
+/// Gauss–Legendre is exact.
+#[allow(clippy::too_many_arguments)]
 #[inline]
-fn simpson_piece(grid: &Grid, a: [f64; 2], dx: f64, dy: f64, ta: f64, tb: f64, acc: &mut Moments) {
-    let tm = 0.5 * (ta + tb);
-    let xm = a[0] + tm * dx;
-    let ym = a[1] + tm * dy;
-    let i = ((xm / grid.px_w).floor().max(0.0) as usize).min(grid.w - 1);
-    let j = ((ym / grid.px_h).floor().max(0.0) as usize).min(grid.h - 1);
+fn gauss_piece(
+    grid: &Grid,
+    i: usize,
+    j: usize,
+    a: [f64; 2],
+    dx: f64,
+    dy: f64,
+    ta: f64,
+    tb: f64,
+    acc: &mut Moments,
+) {
+    // 1 / (2√3): the nodes are the midpoint ± half-length / √3.
+    const NODE: f64 = 0.288_675_134_594_812_9;
     let [c, d, e, r] = grid.rows[j * (grid.w + 1) + i];
     let xi = i as f64 * grid.px_w;
     let (xi2, xi3) = (xi * xi, xi * xi * xi);
-    let w = dy * (tb - ta) / 6.0;
-    let mut eval = |t: f64, k: f64| {
+    let len = tb - ta;
+    let tm = 0.5 * (ta + tb);
+    let w = 0.5 * dy * len;
+    for t in [tm - NODE * len, tm + NODE * len] {
         let x = a[0] + t * dx;
         let y = a[1] + t * dy;
         let p = c + r * (x - xi);
         let q = d + r * (x * x - xi2) * 0.5;
-        let s = e + r * (x * x * x - xi3) / 3.0;
-        let wk = w * k;
-        acc.m += wk * p;
-        acc.mx += wk * q;
-        acc.my += wk * y * p;
-        acc.sxx += wk * s;
-        acc.syy += wk * y * y * p;
-        acc.sxy += wk * y * q;
-    };
-    eval(ta, 1.0);
-    eval(tm, 4.0);
-    eval(tb, 1.0);
+        let s = e + r * (x * x * x - xi3) * (1.0 / 3.0);
+        let (wp, wq) = (w * p, w * q);
+        acc.m += wp;
+        acc.mx += wq;
+        acc.my += wp * y;
+        acc.sxx += w * s;
+        acc.syy += wp * y * y;
+        acc.sxy += wq * y;
+    }
 }
 
 #[cfg(test)]
@@ -510,24 +676,9 @@ mod tests {
         assert!(close(m.my, 7.0 / 24.0, 1e-12), "{m:?}");
     }
 
-    #[test]
-    fn edge_based_moments_equal_cell_by_cell_polygons() {
-        let rho: Vec<f64> = (0..37 * 23)
-            .map(|k| ((k * 53) % 97) as f64 / 96.0)
-            .collect();
-        let g = Grid::from_values(37, 23, 70.0, 40.0, rho);
-        let sites: Vec<[f64; 2]> = (1..400)
-            .map(|k| {
-                let t = k as f64;
-                [
-                    (t * 0.618_033_988_7).fract() * 70.0,
-                    (t * 0.754_877_666_2).fract() * 40.0,
-                ]
-            })
-            .collect();
-        let fast = cell_moments(&g, &sites).unwrap();
-        let slow = cell_moments_by_polygon(&g, &sites).unwrap();
-        for (k, (a, b)) in fast.iter().zip(&slow).enumerate() {
+    fn assert_same_moments(fast: &[Moments], slow: &[Moments], what: &str) {
+        assert_eq!(fast.len(), slow.len());
+        for (k, (a, b)) in fast.iter().zip(slow).enumerate() {
             for (x, y) in [
                 (a.m, b.m),
                 (a.mx, b.mx),
@@ -538,10 +689,64 @@ mod tests {
             ] {
                 assert!(
                     (x - y).abs() <= 1e-9 * (1.0 + y.abs()) * 1e3,
-                    "site {k}: {a:?} vs {b:?}"
+                    "{what}, site {k}: {a:?} vs {b:?}"
                 );
             }
         }
+    }
+
+    /// Quasi-random points (golden-ratio sequence) in [x0, x0 + w) × [y0, y0 + h).
+    fn spread(n: usize, x0: f64, y0: f64, w: f64, h: f64) -> Vec<[f64; 2]> {
+        (1..=n)
+            .map(|k| {
+                let t = k as f64;
+                [
+                    x0 + (t * 0.618_033_988_7).fract() * w,
+                    y0 + (t * 0.754_877_666_2).fract() * h,
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn half_plane_cells_equal_delaunay_cells() {
+        let rho: Vec<f64> = (0..37 * 23)
+            .map(|k| ((k * 53) % 97) as f64 / 96.0)
+            .collect();
+        let g = Grid::from_values(37, 23, 70.0, 40.0, rho);
+        // Spread evenly; crowded in one corner (the bucket search must walk
+        // many empty rings for the cells that reach the far sides); two
+        // clusters far apart; a lone site; a few sites in a thin strip.
+        let mut two = spread(150, 1.0, 1.0, 6.0, 5.0);
+        two.extend(spread(150, 60.0, 30.0, 8.0, 9.0));
+        let layouts = [
+            ("spread", spread(399, 0.0, 0.0, 70.0, 40.0)),
+            ("corner", spread(300, 0.5, 0.5, 3.0, 2.0)),
+            ("two clusters", two),
+            ("lone", vec![[12.5, 33.0]]),
+            ("strip", spread(40, 0.2, 20.0, 69.5, 0.01)),
+        ];
+        for (what, sites) in &layouts {
+            let fast = cell_moments(&g, sites).unwrap();
+            let slow = cell_moments_by_polygon(&g, sites).unwrap();
+            assert_same_moments(&fast, &slow, what);
+            let total: f64 = fast.iter().map(|m| m.m).sum();
+            assert!(close(total, g.total_mass(), 1e-9), "{what}: {total}");
+        }
+    }
+
+    #[test]
+    fn a_repeated_site_gets_an_empty_cell_and_bad_sites_are_errors() {
+        let g = Grid::from_values(4, 4, 10.0, 10.0, vec![0.7; 16]);
+        let a = [2.0, 3.0];
+        let b = [7.0, 6.5];
+        let once = cell_moments(&g, &[a, b]).unwrap();
+        let twice = cell_moments(&g, &[a, b, a]).unwrap();
+        assert_same_moments(&twice[..2], &once, "repeated");
+        assert_eq!(twice[2], Moments::default());
+        assert!(close(once[0].m + once[1].m, g.total_mass(), 1e-12));
+        assert!(cell_moments(&g, &[a, [f64::NAN, 1.0]]).is_err());
+        assert!(cell_moments(&g, &[[f64::INFINITY, 1.0], b]).is_err());
     }
 
     #[test]
