@@ -77,6 +77,15 @@ impl Moments {
         self.sxy += o.sxy;
     }
 
+    fn sub(&mut self, o: &Moments) {
+        self.m -= o.m;
+        self.mx -= o.mx;
+        self.my -= o.my;
+        self.sxx -= o.sxx;
+        self.syy -= o.syy;
+        self.sxy -= o.sxy;
+    }
+
     fn scale(&mut self, s: f64) {
         self.m *= s;
         self.mx *= s;
@@ -161,23 +170,70 @@ pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, Tes
     let buckets = Buckets::new(sites, wmm, hmm);
     // Cells in bucket order: neighbouring cells read the same buckets, so
     // the lookups stay in cache.
-    let mut sorted = vec![Moments::default(); sites.len()];
-    sorted.par_chunks_mut(CHUNK).enumerate().for_each_init(
-        CellScratch::default,
-        |scratch, (chunk, out)| {
-            for (k, m) in out.iter_mut().enumerate() {
-                if buckets.cell(chunk * CHUNK + k, wmm, hmm, scratch) {
-                    *m = integrate_polygon(grid, &scratch.poly);
+    // Each Voronoi edge is integrated once, by the cell of the lower
+    // (sorted) index, and handed to the other cell with the opposite sign
+    // (it traverses the edge the other way).
+    let mut sorted = vec![(Moments::default(), false); sites.len()];
+    let owed: Vec<Vec<(u32, Moments)>> = sorted
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .map_init(CellScratch::default, |scratch, (chunk, out)| {
+            let mut owed = Vec::new();
+            for (k, (m, alive)) in out.iter_mut().enumerate() {
+                let s = chunk * CHUNK + k;
+                if buckets.cell(s, wmm, hmm, scratch) {
+                    *m = integrate_cell(grid, s as u32, &scratch.poly, &mut owed);
+                    *alive = true;
                 }
             }
-        },
-    );
+            owed
+        })
+        .collect();
+    for (t, e) in owed.iter().flatten() {
+        // An empty cell (a repeated site) owns nothing: rounding may leave
+        // a sliver edge toward it in a neighbour, which that neighbour has
+        // already counted as its own boundary.
+        let (m, alive) = &mut sorted[*t as usize];
+        if *alive {
+            m.sub(e);
+        }
+    }
     let mut out = vec![Moments::default(); sites.len()];
-    for (m, &i) in sorted.iter().zip(&buckets.order) {
+    for ((m, _), &i) in sorted.iter().zip(&buckets.order) {
         out[i as usize] = *m;
     }
     Ok(out)
 }
+
+/// Moments of cell `s` from its labelled polygon: border edges and edges
+/// toward higher-indexed neighbours are integrated here (the latter also
+/// pushed to `owed` for the neighbour); the rest come from the neighbours.
+fn integrate_cell(grid: &Grid, s: u32, poly: &[Vtx], owed: &mut Vec<(u32, Moments)>) -> Moments {
+    let mut m = Moments::default();
+    let mut a = poly[poly.len() - 1];
+    for &b in poly {
+        if a.next == BORDER {
+            integrate_edge(grid, a.p, b.p, &mut m);
+        } else if a.next > s {
+            let mut e = Moments::default();
+            integrate_edge(grid, a.p, b.p, &mut e);
+            m.add(&e);
+            owed.push((a.next, e));
+        }
+        a = b;
+    }
+    m
+}
+
+/// A cell vertex and what bounds the cell from it to the next vertex: the
+/// bisector with sorted site `next`, or the fabric's border.
+#[derive(Clone, Copy, Debug)]
+struct Vtx {
+    p: [f64; 2],
+    next: u32,
+}
+
+const BORDER: u32 = u32::MAX;
 
 /// Cells per rayon task: enough to amortise the scheduling.
 const CHUNK: usize = 256;
@@ -203,10 +259,12 @@ struct Buckets {
 /// Per-thread buffers of the cell construction.
 #[derive(Default)]
 struct CellScratch {
-    poly: Vec<[f64; 2]>,
-    tmp: Vec<[f64; 2]>,
-    /// Candidate neighbours of one ring: (squared distance, sorted index).
-    cand: Vec<(f64, u32)>,
+    poly: Vec<Vtx>,
+    tmp: Vec<Vtx>,
+    /// Candidate neighbours of one ring: the squared distance as f32 bits
+    /// (ordered like the value for non-negative floats) above the sorted
+    /// index, so one integer sort orders them by distance.
+    cand: Vec<u64>,
 }
 
 /// Most buckets per axis (bounds the tables for extreme aspect ratios).
@@ -295,7 +353,10 @@ impl Buckets {
         let p = self.pos[s];
         let poly = &mut scratch.poly;
         poly.clear();
-        poly.extend_from_slice(&[[0.0, 0.0], [wmm, 0.0], [wmm, hmm], [0.0, hmm]]);
+        // Listed so that the cells' orientation gives positive moments.
+        for p in [[0.0, 0.0], [wmm, 0.0], [wmm, hmm], [0.0, hmm]] {
+            poly.push(Vtx { p, next: BORDER });
+        }
         let mut r2 = radius2(poly, p);
         let ci = (((p[0] - self.x0) / self.side) as usize).min(self.nx - 1);
         let cj = (((p[1] - self.y0) / self.side) as usize).min(self.ny - 1);
@@ -326,15 +387,23 @@ impl Buckets {
                             let q = self.pos[t as usize];
                             let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
                             if t as usize != s && d2 < 4.0 * r2 {
-                                scratch.cand.push((d2, t));
+                                let key = u64::from((d2 as f32).to_bits()) << 32;
+                                scratch.cand.push(key | u64::from(t));
                             }
                         }
                     }
                 }
-                scratch.cand.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-                for &(d2, t) in &scratch.cand {
-                    if d2 >= 4.0 * r2 {
+                scratch.cand.sort_unstable();
+                for &key in &scratch.cand {
+                    // The f32 key only orders; the exact distance decides.
+                    if f64::from(f32::from_bits((key >> 32) as u32)) > 4.0 * r2 * (1.0 + 1e-6) {
                         break;
+                    }
+                    let t = key as u32;
+                    let q = self.pos[t as usize];
+                    let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                    if d2 >= 4.0 * r2 {
+                        continue;
                     }
                     if d2 == 0.0 {
                         // Coincident sites: the earlier one keeps the cell.
@@ -344,7 +413,7 @@ impl Buckets {
                         }
                         continue;
                     }
-                    if clip_bisector(poly, &mut scratch.tmp, p, self.pos[t as usize]) {
+                    if clip_bisector(poly, &mut scratch.tmp, p, q, t) {
                         if poly.len() < 3 {
                             poly.clear();
                             return false;
@@ -378,41 +447,49 @@ impl Buckets {
 }
 
 /// Largest squared distance from `p` to a vertex of `poly`.
-fn radius2(poly: &[[f64; 2]], p: [f64; 2]) -> f64 {
+fn radius2(poly: &[Vtx], p: [f64; 2]) -> f64 {
     poly.iter()
-        .map(|v| (v[0] - p[0]).powi(2) + (v[1] - p[1]).powi(2))
+        .map(|v| (v.p[0] - p[0]).powi(2) + (v.p[1] - p[1]).powi(2))
         .fold(0.0, f64::max)
 }
 
-/// Keep the part of convex `poly` nearer to `p` than to `q`. Returns
-/// whether anything was cut.
+/// Keep the part of convex `poly` nearer to `p` than to `q` (sorted site
+/// `t`). Returns whether anything was cut.
 fn clip_bisector(
-    poly: &mut Vec<[f64; 2]>,
-    tmp: &mut Vec<[f64; 2]>,
+    poly: &mut Vec<Vtx>,
+    tmp: &mut Vec<Vtx>,
     p: [f64; 2],
     q: [f64; 2],
+    t: u32,
 ) -> bool {
-    // Inside when (v − p)·u ≤ |u|²/2 with u = q − p: measured from p so the
-    // test keeps its precision far from the origin.
+    // Inside when (v − p)·u ≤ |u|²/2 with u = q − p, i.e. v·u ≤ p·u + |u|²/2.
     let u = [q[0] - p[0], q[1] - p[1]];
-    let half = 0.5 * (u[0] * u[0] + u[1] * u[1]);
-    let side = |v: &[f64; 2]| (v[0] - p[0]) * u[0] + (v[1] - p[1]) * u[1] - half;
+    let k = p[0] * u[0] + p[1] * u[1] + 0.5 * (u[0] * u[0] + u[1] * u[1]);
+    let side = |v: &Vtx| v.p[0] * u[0] + v.p[1] * u[1] - k;
     if poly.iter().all(|v| side(v) <= 0.0) {
         return false;
     }
     tmp.clear();
-    let n = poly.len();
-    for k in 0..n {
-        let a = poly[k];
-        let b = poly[(k + 1) % n];
-        let (sa, sb) = (side(&a), side(&b));
-        if sa <= 0.0 {
-            tmp.push(a);
-        }
+    let mut a = poly[poly.len() - 1];
+    let mut sa = side(&a);
+    for &b in poly.iter() {
+        let sb = side(&b);
         if (sa <= 0.0) != (sb <= 0.0) {
-            let t = sa / (sa - sb);
-            tmp.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+            let f = sa / (sa - sb);
+            tmp.push(Vtx {
+                p: [
+                    a.p[0] + f * (b.p[0] - a.p[0]),
+                    a.p[1] + f * (b.p[1] - a.p[1]),
+                ],
+                // Leaving the half-plane, the boundary follows the new
+                // bisector; entering it, the old edge toward b.
+                next: if sa <= 0.0 { t } else { a.next },
+            });
         }
+        if sb <= 0.0 {
+            tmp.push(b);
+        }
+        (a, sa) = (b, sb);
     }
     std::mem::swap(poly, tmp);
     true
