@@ -448,9 +448,15 @@ impl Buckets {
 
 /// Largest squared distance from `p` to a vertex of `poly`.
 fn radius2(poly: &[Vtx], p: [f64; 2]) -> f64 {
-    poly.iter()
-        .map(|v| (v.p[0] - p[0]).powi(2) + (v.p[1] - p[1]).powi(2))
-        .fold(0.0, f64::max)
+    // A plain comparison (the vertices are finite), not f64::max's NaN rules.
+    let mut r2 = 0.0;
+    for v in poly {
+        let d = (v.p[0] - p[0]).powi(2) + (v.p[1] - p[1]).powi(2);
+        if d > r2 {
+            r2 = d;
+        }
+    }
+    r2
 }
 
 /// Keep the part of convex `poly` nearer to `p` than to `q` (sorted site
