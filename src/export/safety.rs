@@ -7,6 +7,7 @@
 
 use super::frame::{MachineEvent, UNITS_PER_MM, split_count};
 use crate::needle::{MachineLimits, NeedleEvent, NeedleKind};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Statistics and limit violations of one needle path.
@@ -334,14 +335,11 @@ fn max_penetrations_dense(
         let rw = (e.y as i64 - y0 as i64 + reach) as usize;
         prefix[rw * stride + c + 1] += 1;
     }
-    {
-        use rayon::prelude::*;
-        prefix.par_chunks_exact_mut(stride).for_each(|line| {
-            for c in 1..stride {
-                line[c] += line[c - 1];
-            }
-        });
-    }
+    prefix.par_chunks_exact_mut(stride).for_each(|line| {
+        for c in 1..stride {
+            line[c] += line[c - 1];
+        }
+    });
     // Half-width of the disc on each row offset: the largest w with
     // w² + dy² ≤ r², exactly the all-pairs test on integer offsets.
     let half: Vec<usize> = (0..=reach)
@@ -381,7 +379,6 @@ fn max_penetrations_dense(
     let cols = (x1 as i64 - x0 as i64 + 1) as usize;
     let rows = (y1 as i64 - y0 as i64 + 1) as usize;
     let reach = reach as usize;
-    use rayon::prelude::*;
     (0..rows)
         .into_par_iter()
         .fold(

@@ -293,8 +293,7 @@ impl Buckets {
         let nx = ((bw / side).ceil() as usize).max(1);
         let ny = ((bh / side).ceil() as usize).max(1);
         let bucket_of = |p: &[f64; 2]| -> usize {
-            let i = (((p[0] - x0) / side) as usize).min(nx - 1);
-            let j = (((p[1] - y0) / side) as usize).min(ny - 1);
+            let (i, j) = bucket_coords(p, x0, y0, side, nx, ny);
             j * nx + i
         };
         let mut start = vec![0u32; nx * ny + 1];
@@ -358,8 +357,7 @@ impl Buckets {
             poly.push(Vtx { p, next: BORDER });
         }
         let mut r2 = radius2(poly, p);
-        let ci = (((p[0] - self.x0) / self.side) as usize).min(self.nx - 1);
-        let cj = (((p[1] - self.y0) / self.side) as usize).min(self.ny - 1);
+        let (ci, cj) = bucket_coords(&p, self.x0, self.y0, self.side, self.nx, self.ny);
         let me = self.order[s];
         // Rings of Chebyshev distance 0 and 1 are visited together.
         let mut ring = 1usize;
@@ -444,6 +442,21 @@ impl Buckets {
             lo = ring;
         }
     }
+}
+
+/// Column and row of the bucket holding `p` (sites on the far edges go to
+/// the last bucket).
+fn bucket_coords(
+    p: &[f64; 2],
+    x0: f64,
+    y0: f64,
+    side: f64,
+    nx: usize,
+    ny: usize,
+) -> (usize, usize) {
+    let i = (((p[0] - x0) / side) as usize).min(nx - 1);
+    let j = (((p[1] - y0) / side) as usize).min(ny - 1);
+    (i, j)
 }
 
 /// Largest squared distance from `p` to a vertex of `poly`.
@@ -779,6 +792,15 @@ mod tests {
     }
 
     /// Quasi-random points (golden-ratio sequence) in [x0, x0 + w) × [y0, y0 + h).
+    /// A density of values ((k·mul) mod modulus)/(modulus − 1) per pixel k:
+    /// uneven, reproducible, covering [0, 1].
+    fn patterned_grid(nx: usize, ny: usize, w: f64, h: f64, mul: usize, modulus: usize) -> Grid {
+        let rho = (0..nx * ny)
+            .map(|k| ((k * mul) % modulus) as f64 / (modulus - 1) as f64)
+            .collect();
+        Grid::from_values(nx, ny, w, h, rho)
+    }
+
     fn spread(n: usize, x0: f64, y0: f64, w: f64, h: f64) -> Vec<[f64; 2]> {
         (1..=n)
             .map(|k| {
@@ -793,10 +815,7 @@ mod tests {
 
     #[test]
     fn half_plane_cells_equal_delaunay_cells() {
-        let rho: Vec<f64> = (0..37 * 23)
-            .map(|k| ((k * 53) % 97) as f64 / 96.0)
-            .collect();
-        let g = Grid::from_values(37, 23, 70.0, 40.0, rho);
+        let g = patterned_grid(37, 23, 70.0, 40.0, 53, 97);
         // Spread evenly; crowded in one corner (the bucket search must walk
         // many empty rings for the cells that reach the far sides); two
         // clusters far apart; a lone site; a few sites in a thin strip.
@@ -836,20 +855,9 @@ mod tests {
     fn cells_tile_the_fabric() {
         // Whatever the sites, the clipped cells partition the fabric: their
         // masses sum to the total, and every centroid is inside.
-        let rho: Vec<f64> = (0..40 * 30)
-            .map(|k| ((k * 37) % 101) as f64 / 100.0)
-            .collect();
-        let g = Grid::from_values(40, 30, 80.0, 50.0, rho);
-        let sites: Vec<[f64; 2]> = (0..300)
-            .map(|k| {
-                let t = k as f64;
-                [
-                    (t * 0.618_033_988_7).fract() * 80.0,
-                    (t * 0.754_877_666_2).fract() * 50.0,
-                ]
-            })
-            .filter(|p| p[0] > 0.0 && p[1] > 0.0)
-            .collect();
+        let g = patterned_grid(40, 30, 80.0, 50.0, 37, 101);
+        // k = 1..=299: the sequence's k = 0 would sit on the corner.
+        let sites = spread(299, 0.0, 0.0, 80.0, 50.0);
         let ms = cell_moments(&g, &sites).unwrap();
         let total: f64 = ms.iter().map(|m| m.m).sum();
         assert!(

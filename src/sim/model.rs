@@ -89,6 +89,28 @@ pub struct Grid {
     pub h: f64,
 }
 
+impl Grid {
+    /// The four particles of the rest-grid cell under world point (x, y)
+    /// and their bilinear weights (clamped to the lattice).
+    pub fn bilinear(&self, x: f64, y: f64) -> [(usize, f64); 4] {
+        let n = self.n;
+        let (u, v) = (x / self.h, y / self.h);
+        let i = (u.floor().max(0.0) as usize).min(n - 2);
+        let j = (v.floor().max(0.0) as usize).min(n - 2);
+        let (fu, fv) = (
+            (u - i as f64).clamp(0.0, 1.0),
+            (v - j as f64).clamp(0.0, 1.0),
+        );
+        let p = j * n + i;
+        [
+            (p, (1.0 - fu) * (1.0 - fv)),
+            (p + 1, fu * (1.0 - fv)),
+            (p + n, (1.0 - fu) * fv),
+            (p + n + 1, fu * fv),
+        ]
+    }
+}
+
 /// Particles, springs, pins, gravity and an optional body.
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -438,31 +460,24 @@ impl Model {
             // On the given shape, not above the flat sheet: a sagging cloth
             // lies below z = 0, and a body left there would free-fall.
             cz = f64::NEG_INFINITY;
-            let n = g.n;
             for t in &body.tips {
                 let p: [f64; 3] = body.world([0.0; 3], *t);
                 // Cloth height under the tip, bilinear in the rest grid.
-                let (u, v) = (p[0] / g.h, p[1] / g.h);
-                let i = (u.floor() as usize).min(n - 2);
-                let j = (v.floor() as usize).min(n - 2);
-                let (fu, fv) = (u - i as f64, v - j as f64);
-                let z = |i: usize, j: usize| x[j * n + i][2];
-                let zc = (1.0 - fu) * (1.0 - fv) * z(i, j)
-                    + fu * (1.0 - fv) * z(i + 1, j)
-                    + (1.0 - fu) * fv * z(i, j + 1)
-                    + fu * fv * z(i + 1, j + 1);
+                let zc: f64 = g
+                    .bilinear(p[0], p[1])
+                    .iter()
+                    .map(|&(q, w)| w * x[q][2])
+                    .sum();
                 cz = cz.max(zc - (t[2] - body.tip_radius));
             }
             for bx in &body.boxes {
                 // Boxes rest on tips in every scenario we build; keep their
                 // bottom above the highest cloth point under them anyway.
                 let r = (bx.half[0].powi(2) + bx.half[1].powi(2)).sqrt();
+                let c: [f64; 3] = body.world([0.0; 3], bx.center);
                 let zmax = x
                     .iter()
-                    .filter(|q| {
-                        let c: [f64; 3] = body.world([0.0; 3], bx.center);
-                        (q[0] - c[0]).hypot(q[1] - c[1]) <= r
-                    })
+                    .filter(|q| (q[0] - c[0]).hypot(q[1] - c[1]) <= r)
                     .map(|q| q[2])
                     .fold(f64::NEG_INFINITY, f64::max);
                 if zmax.is_finite() {

@@ -18,37 +18,24 @@
 //! depend on it (for a unique equilibrium). Models without a lattice (the
 //! chains of the tests) start flat.
 
-use super::model::Model;
+use super::model::{Model, State};
 
 /// The body's weight shared equally among its contact points, each share
 /// spread bilinearly over the four particles of the rest-grid cell under
 /// it (N per particle; empty without a body or lattice).
-pub(crate) fn body_loads(m: &Model) -> Vec<[f64; 3]> {
+fn body_loads(m: &Model) -> Vec<[f64; 3]> {
     let (Some(body), Some(g)) = (&m.body, &m.grid) else {
         return Vec::new();
     };
-    let n = g.n;
     let mut load = vec![[0.0; 3]; m.n_particles()];
     let share = body.mass * m.gravity / body.tips.len().max(1) as f64;
     for t in &body.tips {
         let p: [f64; 3] = body.world([0.0; 3], *t);
-        let (u, v) = (p[0] / g.h, p[1] / g.h);
-        if !(u.is_finite() && v.is_finite()) {
+        if !(p[0].is_finite() && p[1].is_finite()) {
             continue;
         }
-        let i = (u.floor().max(0.0) as usize).min(n - 2);
-        let j = (v.floor().max(0.0) as usize).min(n - 2);
-        let (fu, fv) = (
-            (u - i as f64).clamp(0.0, 1.0),
-            (v - j as f64).clamp(0.0, 1.0),
-        );
-        for (di, dj, w) in [
-            (0, 0, (1.0 - fu) * (1.0 - fv)),
-            (1, 0, fu * (1.0 - fv)),
-            (0, 1, (1.0 - fu) * fv),
-            (1, 1, fu * fv),
-        ] {
-            load[(j + dj) * n + i + di][2] -= share * w;
+        for (q, w) in g.bilinear(p[0], p[1]) {
+            load[q][2] -= share * w;
         }
     }
     load
@@ -160,9 +147,10 @@ fn displaced(m: &Model, shape: &[f64], a: f64) -> Vec<[f64; 3]> {
 }
 
 /// The cloth start: the scaled membrane shape, or the rest positions when
-/// there is no lattice, no load or no better scale than 0.
+/// there is no lattice, no load or no better scale than 0. `m` is a cloth
+/// without a body (its contact is not part of this shape).
 pub(crate) fn cloth_shape(m: &Model, k: &[f64]) -> Vec<[f64; 3]> {
-    if m.grid.is_none() {
+    if m.grid.is_none() || m.body.is_some() {
         return m.rest.clone();
     }
     let f = vertical_load(m);
@@ -176,24 +164,16 @@ pub(crate) fn cloth_shape(m: &Model, k: &[f64]) -> Vec<[f64; 3]> {
     for z in &mut shape {
         *z /= zmax;
     }
-    // Π(a) of the cloth alone under the same vertical loads (springs plus
-    // the loads' potential), minimised by golden-section search on
-    // [0, side]: convex in a, so the bracket holds the minimum.
+    // Π(a) of the cloth alone under the same loads, minimised by
+    // golden-section search on [0, side]: convex in a, so the bracket
+    // holds the minimum.
     let side = m.grid.as_ref().map_or(1.0, |g| g.h * (g.n - 1) as f64);
-    let energy = |a: f64| -> f64 {
-        let x = displaced(m, &shape, a);
-        let mut e = 0.0;
-        for (s, &ks) in m.springs.iter().zip(k) {
-            let d = super::model::sub(x[s.i], x[s.j]);
-            let l = super::model::norm(d);
-            e += 0.5 * ks * (l - s.rest) * (l - s.rest);
-        }
-        for (p, fp) in f.iter().enumerate() {
-            if !m.is_pinned(p) {
-                e -= fp * x[p][2];
-            }
-        }
-        e
+    let energy = |a: f64| {
+        let s = State {
+            x: displaced(m, &shape, a),
+            b: [0.0; 3],
+        };
+        m.energy(k, &s)
     };
     let (mut lo, mut hi) = (0.0, side);
     let phi = 0.5 * (5f64.sqrt() - 1.0);
