@@ -396,22 +396,33 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, JobsApiError> 
 
 async fn read_multipart(
     mut mp: Multipart,
+    limit: usize,
 ) -> Result<(serde_json::Value, BTreeMap<String, Vec<u8>>), JobsApiError> {
     let bad = |detail: String, field: Option<&str>| {
         JobsApiError::Api(ApiError::bad_request("bad_multipart", field, detail))
     };
+    // A chunked body (no declared length) meets the body limit only while
+    // its parts are read: that is a 413 like a declared length over it,
+    // not a malformed body.
+    let read_error = |e: axum::extract::multipart::MultipartError, field: Option<&str>| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE || super::plans::hit_length_limit(&e) {
+            JobsApiError::Api(super::plans::body_read_error(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                e.body_text(),
+                limit,
+            ))
+        } else {
+            bad(e.body_text(), field)
+        }
+    };
     let mut params = None;
     let mut files = BTreeMap::new();
-    while let Some(field) = mp
-        .next_field()
-        .await
-        .map_err(|e| bad(e.body_text(), None))?
-    {
+    while let Some(field) = mp.next_field().await.map_err(|e| read_error(e, None))? {
         let name = field.name().unwrap_or("").to_string();
         let bytes = field
             .bytes()
             .await
-            .map_err(|e| bad(e.body_text(), Some(&name)))?;
+            .map_err(|e| read_error(e, Some(&name)))?;
         if name == "params" {
             let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
                 ApiError::bad_request("malformed_json", Some("params"), e.to_string())
@@ -469,11 +480,18 @@ pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response,
         let mp = Multipart::from_request(req, &s)
             .await
             .map_err(|e| ApiError::bad_request("bad_multipart", None, e.body_text()))?;
-        read_multipart(mp).await?
+        read_multipart(mp, s.config.limits.max_body_bytes).await?
     } else if ct.starts_with("application/json") {
+        let limit = s.config.limits.max_body_bytes;
         let Json(v) = Json::<serde_json::Value>::from_request(req, &s)
             .await
-            .map_err(ApiError::from)?;
+            .map_err(|e| {
+                if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                    super::plans::body_read_error(e.status(), e.body_text(), limit)
+                } else {
+                    ApiError::from(e)
+                }
+            })?;
         (v, BTreeMap::new())
     } else {
         return Err(ApiError::UnsupportedMediaType {

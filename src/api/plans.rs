@@ -417,7 +417,7 @@ fn check_example(name: &str, field: &'static str, want: ex::ExampleKind) -> Resu
     }
 }
 
-fn body_read_error(status: StatusCode, text: String, limit: usize) -> ApiError {
+pub(super) fn body_read_error(status: StatusCode, text: String, limit: usize) -> ApiError {
     if status == StatusCode::PAYLOAD_TOO_LARGE || text.contains("length limit") {
         ApiError::PayloadTooLarge {
             limit: Some(limit),
@@ -430,7 +430,7 @@ fn body_read_error(status: StatusCode, text: String, limit: usize) -> ApiError {
 
 /// Did reading the body fail on the body-size limit? The limit error sits
 /// somewhere down the source chain (multer wraps the body's error).
-fn hit_length_limit(e: &(dyn std::error::Error + 'static)) -> bool {
+pub(super) fn hit_length_limit(e: &(dyn std::error::Error + 'static)) -> bool {
     let mut cur = Some(e);
     while let Some(err) = cur {
         if err.to_string().contains("length limit exceeded") {

@@ -491,14 +491,25 @@ async fn oversized_body_is_413_problem() {
         assert_eq!(p["limit"], "65536 bytes", "{p}");
     }
     // Chunked (no declared length): refused once the limit is passed, by
-    // the JSON reader and by the multipart reader.
+    // the JSON reader and by the multipart reader, on both endpoints that
+    // take uploads.
     let json_body = json!({"density_png": "A".repeat(70_000)}).to_string();
     let mut multipart =
         b"--XYZ\r\ncontent-disposition: form-data; name=\"density\"\r\n\r\n".to_vec();
     multipart.extend(vec![b'x'; 70_000]);
-    for (ct, body) in [
-        ("application/json", json_body.into_bytes()),
-        ("multipart/form-data; boundary=XYZ", multipart),
+    for (path, ct, body) in [
+        (
+            "/v1/plans",
+            "application/json",
+            json_body.clone().into_bytes(),
+        ),
+        (
+            "/v1/plans",
+            "multipart/form-data; boundary=XYZ",
+            multipart.clone(),
+        ),
+        ("/v1/jobs", "application/json", json_body.into_bytes()),
+        ("/v1/jobs", "multipart/form-data; boundary=XYZ", multipart),
     ] {
         // Chunks up to just past the limit; the rest is never needed.
         let mut chunked = Vec::new();
@@ -508,12 +519,12 @@ async fn oversized_body_is_413_problem() {
             chunked.extend(b"\r\n");
         }
         let head =
-            format!("POST /v1/plans HTTP/1.1\r\ncontent-type: {ct}\r\ntransfer-encoding: chunked");
+            format!("POST {path} HTTP/1.1\r\ncontent-type: {ct}\r\ntransfer-encoding: chunked");
         let (status, media, p) = raw_post(&app, &head, &chunked).await;
         assert_eq!(
             (status, media.as_str()),
             (413, "application/problem+json"),
-            "{ct}: {p}"
+            "{path} {ct}: {p}"
         );
         assert_eq!(p["limit"], "65536 bytes", "{p}");
     }
