@@ -405,15 +405,8 @@ async fn read_multipart(
     // its parts are read: that is a 413 like a declared length over it,
     // not a malformed body.
     let read_error = |e: axum::extract::multipart::MultipartError, field: Option<&str>| {
-        if e.status() == StatusCode::PAYLOAD_TOO_LARGE || super::plans::hit_length_limit(&e) {
-            JobsApiError::Api(super::plans::body_read_error(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                e.body_text(),
-                limit,
-            ))
-        } else {
-            bad(e.body_text(), field)
-        }
+        super::plans::multipart_over_limit(&e, limit)
+            .map_or_else(|| bad(e.body_text(), field), JobsApiError::Api)
     };
     let mut params = None;
     let mut files = BTreeMap::new();

@@ -428,9 +428,20 @@ pub(super) fn body_read_error(status: StatusCode, text: String, limit: usize) ->
     }
 }
 
+/// The 413 for a multipart read that failed on the body-size limit (a
+/// chunked body meets the limit only while its parts are read), or None
+/// when it failed for another reason.
+pub(super) fn multipart_over_limit(
+    e: &axum::extract::multipart::MultipartError,
+    limit: usize,
+) -> Option<ApiError> {
+    (e.status() == StatusCode::PAYLOAD_TOO_LARGE || hit_length_limit(e))
+        .then(|| body_read_error(StatusCode::PAYLOAD_TOO_LARGE, e.body_text(), limit))
+}
+
 /// Did reading the body fail on the body-size limit? The limit error sits
 /// somewhere down the source chain (multer wraps the body's error).
-pub(super) fn hit_length_limit(e: &(dyn std::error::Error + 'static)) -> bool {
+fn hit_length_limit(e: &(dyn std::error::Error + 'static)) -> bool {
     let mut cur = Some(e);
     while let Some(err) = cur {
         if err.to_string().contains("length limit exceeded") {
@@ -452,14 +463,10 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
         let field = match mp.next_field().await {
             Ok(Some(f)) => f,
             Ok(None) => break,
-            Err(e) if e.status() == StatusCode::PAYLOAD_TOO_LARGE || hit_length_limit(&e) => {
-                return Err(body_read_error(
-                    StatusCode::PAYLOAD_TOO_LARGE,
-                    e.body_text(),
-                    limit,
-                ));
-            }
             Err(e) => {
+                if let Some(too_large) = multipart_over_limit(&e, limit) {
+                    return Err(too_large);
+                }
                 return Err(ApiError::bad_request(
                     "bad_multipart",
                     Some("body"),
@@ -490,15 +497,13 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
             }
         };
         let bytes = field.bytes().await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE || hit_length_limit(&e) {
-                body_read_error(StatusCode::PAYLOAD_TOO_LARGE, e.body_text(), limit)
-            } else {
+            multipart_over_limit(&e, limit).unwrap_or_else(|| {
                 ApiError::bad_request(
                     "bad_multipart",
                     Some(part),
                     format!("part `{part}`: {}", e.body_text()),
                 )
-            }
+            })
         })?;
         let duplicate = if part == "params" {
             params.replace(bytes).is_some()
