@@ -772,6 +772,18 @@ pub fn body_point(
     (world, jac)
 }
 
+/// The solver of every evaluation: the simulator's defaults with the
+/// force residual at 1e-7 of the weights instead of 1e-9. The objective
+/// reads heights and angles, which a residual of 1e-7 already fixes to
+/// far below a micrometre and a thousandth of a degree; the last
+/// quadratic Newton step to 1e-9 was one of the ≈ 14 iterations of every
+/// simulation. Tests that difference gradients tighten it.
+fn design_solver() -> SolverConfig {
+    let mut s = SolverConfig::default();
+    s.newton.tol = 1e-7;
+    s
+}
+
 impl DesignProblem {
     pub fn new(scenario: DesignScenario) -> Result<DesignProblem, ObjectiveError> {
         scenario.validate()?;
@@ -787,7 +799,7 @@ impl DesignProblem {
             sim_scenario: scenario.scenario.to_scenario(),
             space,
             scenario,
-            solver: SolverConfig::default(),
+            solver: design_solver(),
             pool: Mutex::new(Vec::new()),
         })
     }

@@ -17,12 +17,19 @@
 //!   §1.6): Lloyd alone keeps the allocation of its initial sample and
 //!   flattens it slightly (notes §1.5). The LBG phase splits cells whose
 //!   mass exceeds the target capacity M/N by more than half the hysteresis
-//!   and removes cells below it (band ±20 %, widening by 5 % a round after
-//!   four rounds so the rounds end) until at most one cell in 2 000 changes
-//!   (waiting for the last few cells doubled the rounds and did not lower
-//!   the energy: 10 000 points on the photo map, 21 → 11 rounds, final
-//!   energy within 0.4 %); the count is then set
-//!   to exactly N by splitting the heaviest / removing the lightest cells,
+//!   and removes cells below it (band ±30 %, widening by 5 % every round
+//!   so the rounds end) until at most one cell in 2 000 changes (waiting
+//!   for the last few cells doubled the rounds and did not lower the
+//!   energy: 10 000 points on the photo map, 21 → 11 rounds, final energy
+//!   within 0.4 %). The band starts that wide because the initial sample's
+//!   cell masses spread wider than ±20 %: from ±20 % the first rounds
+//!   removed or re-split about half of all cells each and the rounds only
+//!   settled once the band had widened to ±30–35 % (photo map, 10 000
+//!   points: 11 rounds, of which 8 churned); from ±30 % they settle in 4,
+//!   with the final energy within 0.1 % and the density exponent within
+//!   0.02. The count is then set to exactly N by splitting the heaviest /
+//!   removing the lightest cells, ranked by the last round's masses (no
+//!   extra tessellation),
 //!   and a few Lloyd steps (`SampleConfig::polish`, 5) smooth the result.
 //!   More polish lowers the energy but drifts the allocation back toward
 //!   plain Lloyd's (measured on the circles map: exponent 0.97 after 0
@@ -263,9 +270,13 @@ pub fn capacity_constrained(
     let mut z = z;
     let mut iterations = 0;
     // Band [C(1 − h/2), C(1 + h/2)]; it widens slowly so the rounds end.
-    let mut hysteresis: f64 = 0.4;
+    let mut hysteresis: f64 = 0.6;
     let lbg_cap = params.max_iterations.saturating_sub(polish).max(1);
     let mut stable = false;
+    // For each site of `z` after a round: its cell's mass in that round
+    // and, for a cell kept whole, its moments (a split's halves have none).
+    // The count fix below ranks by these instead of a fresh tessellation.
+    let mut carried: Option<Vec<(f64, Option<Moments>)>> = None;
     while iterations < lbg_cap {
         if cancel.load(Ordering::Relaxed) {
             return Err(SampleError::Cancelled);
@@ -277,6 +288,7 @@ pub fn capacity_constrained(
             capacity * (1.0 + hysteresis / 2.0),
         );
         let mut next = Vec::with_capacity(z.len() + z.len() / 8);
+        let mut info = Vec::with_capacity(next.capacity());
         let mut changed = 0usize;
         for (p, m) in z.iter().zip(&ms) {
             if m.m < lo {
@@ -286,8 +298,8 @@ pub fn capacity_constrained(
             if m.m > hi
                 && let Some([a, b]) = split(grid, m)
             {
-                next.push(a);
-                next.push(b);
+                next.extend([a, b]);
+                info.extend([(0.5 * m.m, None), (0.5 * m.m, None)]);
                 changed += 1;
                 continue;
             }
@@ -295,6 +307,7 @@ pub fn capacity_constrained(
                 Some(c) if inside(grid, c) => c,
                 _ => *p,
             });
+            info.push((m.m, Some(*m)));
         }
         progress(SampleProgress {
             iteration: iterations,
@@ -303,26 +316,32 @@ pub fn capacity_constrained(
             max_shift_mm: f64::NAN,
         });
         if next.is_empty() {
+            carried = None;
             break;
         }
         z = next;
+        carried = Some(info);
         if changed * 2000 <= z.len() {
             stable = true;
             break;
         }
-        if iterations > 4 {
-            hysteresis = (hysteresis + 0.05).min(1.0);
-        }
+        hysteresis = (hysteresis + 0.05).min(1.0);
     }
     // Exactly n sites: remove the lightest / split the heaviest cells.
     while z.len() != n {
         if cancel.load(Ordering::Relaxed) {
             return Err(SampleError::Cancelled);
         }
-        let (ms, _) = tess(grid, &z)?;
-        iterations += 1;
+        let info = match carried.take() {
+            Some(info) => info,
+            None => {
+                let (ms, _) = tess(grid, &z)?;
+                iterations += 1;
+                ms.into_iter().map(|m| (m.m, Some(m))).collect()
+            }
+        };
         let mut order: Vec<usize> = (0..z.len()).collect();
-        order.sort_by(|&a, &b| ms[a].m.total_cmp(&ms[b].m));
+        order.sort_by(|&a, &b| info[a].0.total_cmp(&info[b].0));
         if z.len() > n {
             let k = (z.len() - n).min(z.len() / 4 + 1);
             let mut drop = vec![false; z.len()];
@@ -343,7 +362,7 @@ pub fn capacity_constrained(
                 if added == k {
                     break;
                 }
-                if let Some([a, b]) = split(grid, &ms[i]) {
+                if let Some([a, b]) = info[i].1.as_ref().and_then(|m| split(grid, m)) {
                     replace.push((i, a, b));
                     added += 1;
                 }

@@ -261,6 +261,8 @@ struct Buckets {
 struct CellScratch {
     poly: Vec<Vtx>,
     tmp: Vec<Vtx>,
+    /// Each vertex's signed distance to the bisector being clipped by.
+    sides: Vec<f64>,
     /// Candidate neighbours of one ring: the squared distance as f32 bits
     /// (ordered like the value for non-negative floats) above the sorted
     /// index, so one integer sort orders them by distance.
@@ -411,12 +413,14 @@ impl Buckets {
                         }
                         continue;
                     }
-                    if clip_bisector(poly, &mut scratch.tmp, p, q, t) {
+                    if let Some(r2_cut) =
+                        clip_bisector(poly, &mut scratch.tmp, &mut scratch.sides, p, q, t)
+                    {
                         if poly.len() < 3 {
                             poly.clear();
                             return false;
                         }
-                        r2 = radius2(poly, p);
+                        r2 = r2_cut;
                     }
                 }
             }
@@ -473,29 +477,50 @@ fn radius2(poly: &[Vtx], p: [f64; 2]) -> f64 {
 }
 
 /// Keep the part of convex `poly` nearer to `p` than to `q` (sorted site
-/// `t`). Returns whether anything was cut.
+/// `t`). Returns the largest squared distance from `p` to a vertex of the
+/// cut polygon, or None when nothing was cut.
+///
+/// One pass decides: each vertex's side of the bisector is computed once
+/// (into `sides`), and the new radius comes out of the rebuild, so a
+/// rejected candidate costs one dot product per vertex and a cut no more
+/// than one walk.
 fn clip_bisector(
     poly: &mut Vec<Vtx>,
     tmp: &mut Vec<Vtx>,
+    sides: &mut Vec<f64>,
     p: [f64; 2],
     q: [f64; 2],
     t: u32,
-) -> bool {
+) -> Option<f64> {
     // Inside when (v − p)·u ≤ |u|²/2 with u = q − p, i.e. v·u ≤ p·u + |u|²/2.
     let u = [q[0] - p[0], q[1] - p[1]];
     let k = p[0] * u[0] + p[1] * u[1] + 0.5 * (u[0] * u[0] + u[1] * u[1]);
-    let side = |v: &Vtx| v.p[0] * u[0] + v.p[1] * u[1] - k;
-    if poly.iter().all(|v| side(v) <= 0.0) {
-        return false;
+    sides.clear();
+    let mut outside = false;
+    for v in poly.iter() {
+        let s = v.p[0] * u[0] + v.p[1] * u[1] - k;
+        outside |= s > 0.0;
+        sides.push(s);
+    }
+    if !outside {
+        return None;
     }
     tmp.clear();
-    let mut a = poly[poly.len() - 1];
-    let mut sa = side(&a);
-    for &b in poly.iter() {
-        let sb = side(&b);
+    let mut r2 = 0.0f64;
+    let mut keep = |tmp: &mut Vec<Vtx>, v: Vtx| {
+        let d = (v.p[0] - p[0]).powi(2) + (v.p[1] - p[1]).powi(2);
+        // A plain comparison (the vertices are finite), not f64::max's NaN rules.
+        if d > r2 {
+            r2 = d;
+        }
+        tmp.push(v);
+    };
+    let last = poly.len() - 1;
+    let (mut a, mut sa) = (poly[last], sides[last]);
+    for (&b, &sb) in poly.iter().zip(sides.iter()) {
         if (sa <= 0.0) != (sb <= 0.0) {
             let f = sa / (sa - sb);
-            tmp.push(Vtx {
+            let v = Vtx {
                 p: [
                     a.p[0] + f * (b.p[0] - a.p[0]),
                     a.p[1] + f * (b.p[1] - a.p[1]),
@@ -503,15 +528,16 @@ fn clip_bisector(
                 // Leaving the half-plane, the boundary follows the new
                 // bisector; entering it, the old edge toward b.
                 next: if sa <= 0.0 { t } else { a.next },
-            });
+            };
+            keep(tmp, v);
         }
         if sb <= 0.0 {
-            tmp.push(b);
+            keep(tmp, b);
         }
         (a, sa) = (b, sb);
     }
     std::mem::swap(poly, tmp);
-    true
+    Some(r2)
 }
 
 /// Moments of every site's clipped cell computed cell by cell (polygon of

@@ -435,6 +435,30 @@ impl Model {
     pub fn body_base(&self) -> usize {
         3 * self.free.len()
     }
+    /// A nested-dissection elimination order of the unknowns (position →
+    /// unknown) for a lattice model, None for any other. The lattice is cut
+    /// by its middle row or column (one line separates an 8-neighbour
+    /// stencil), each half ordered the same way, the separator last; the
+    /// body's unknowns, coupled to every particle, come after everything.
+    /// On the 30 × 30 table this is the order a 2-D grid wants, which
+    /// minimum degree only approximates.
+    pub fn dissection_order(&self) -> Option<Vec<usize>> {
+        let n = self.grid.as_ref()?.n;
+        if n * n != self.n_particles() {
+            return None;
+        }
+        let mut nodes = Vec::with_capacity(n * n);
+        dissect(n, [0, n], [0, n], &mut nodes);
+        let mut order = Vec::with_capacity(self.ndof());
+        for p in nodes {
+            if let Some(d) = self.dof(p) {
+                order.extend([d, d + 1, d + 2]);
+            }
+        }
+        order.extend(self.body_base()..self.ndof());
+        (order.len() == self.ndof()).then_some(order)
+    }
+
     fn dof(&self, p: usize) -> Option<usize> {
         let f = self.free_index[p];
         (f != PINNED).then(|| 3 * f)
@@ -1074,5 +1098,29 @@ impl Model {
     /// DoF index of particle p's coordinate 0, if free.
     pub fn particle_dof(&self, p: usize) -> Option<usize> {
         self.dof(p)
+    }
+}
+
+/// Nested dissection of lattice nodes [i0, i1) × [j0, j1) (particle
+/// j·n + i) into `out`: both halves, then the separating line.
+fn dissect(n: usize, [i0, i1]: [usize; 2], [j0, j1]: [usize; 2], out: &mut Vec<usize>) {
+    let (w, h) = (i1 - i0, j1 - j0);
+    if w == 0 || h == 0 {
+        return;
+    }
+    if w * h <= 6 {
+        for j in j0..j1 {
+            out.extend((i0..i1).map(|i| j * n + i));
+        }
+    } else if w >= h {
+        let c = i0 + w / 2;
+        dissect(n, [i0, c], [j0, j1], out);
+        dissect(n, [c + 1, i1], [j0, j1], out);
+        out.extend((j0..j1).map(|j| j * n + c));
+    } else {
+        let c = j0 + h / 2;
+        dissect(n, [i0, i1], [j0, c], out);
+        dissect(n, [i0, i1], [c + 1, j1], out);
+        out.extend((i0..i1).map(|i| c * n + i));
     }
 }

@@ -10,17 +10,20 @@
 //! pure Newton and converge quadratically) and grows ×10 after a shortened
 //! one. The step is Armijo-backtracked on Π, with the round-off guard: a full
 //! step whose energy change is below round-off (|ΔΠ| ≤ 1e-13 |Π|) is
-//! accepted, since near the solution plain Armijo rejects good steps.
+//! accepted, since near the solution plain Armijo rejects good steps; and
+//! when even the predicted decrease is below that level, a full step that
+//! lowers the residual is.
 //!
-//! The sparse Cholesky is faer's, with the symbolic factorisation (AMD
-//! ordering, elimination tree) computed once per sparsity pattern and kept
-//! in a [`Workspace`]. Not here: the model's energy (`model`), the
+//! The sparse Cholesky is faer's, with the symbolic factorisation (nested
+//! dissection on a lattice, AMD otherwise; elimination tree) computed once
+//! per sparsity pattern and kept in a [`Workspace`]. Not here: the model's energy (`model`), the
 //! time-stepping reference (`stepping`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::mat::MatMut;
+use faer::perm::PermRef;
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
@@ -106,9 +109,25 @@ impl Workspace {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
             };
-            let symbolic =
-                factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params)
-                    .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
+            // A lattice is ordered by nested dissection (on the table's
+            // 30 × 30 lattice a factorisation costs ≈ 14 % less than in
+            // AMD's order, BENCHMARKS.md); anything else by AMD.
+            let order = m.dissection_order();
+            let inverse = order.as_ref().map(|o| {
+                let mut inv = vec![0; o.len()];
+                for (k, &i) in o.iter().enumerate() {
+                    inv[i] = k;
+                }
+                inv
+            });
+            let ordering = match (&order, &inverse) {
+                (Some(f), Some(i)) => {
+                    SymmetricOrdering::Custom(PermRef::new_checked(f.as_slice(), i.as_slice(), n))
+                }
+                _ => SymmetricOrdering::Amd,
+            };
+            let symbolic = factorize_symbolic_cholesky(sym, Side::Lower, ordering, params)
+                .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
             let owned = SymbolicSparseColMat::new_checked(
                 n,
                 n,
@@ -240,6 +259,7 @@ pub fn solve(
     let cache = ws.prepare(m)?;
     let mut mu = cfg.mu0;
     let mut d = vec![0.0; n];
+    let mut g_trial = vec![0.0; n];
     let mut projected = 0;
     let mut it = 0;
     while residual > cfg.tol {
@@ -308,6 +328,17 @@ pub fn solve(
             let roundoff = alpha == cap && (et - e).abs() <= cfg.roundoff_guard * e.abs();
             if et.is_finite() && (armijo || roundoff) {
                 break Some(trial);
+            }
+            // A predicted decrease below the energy's round-off: Π, a sum
+            // of terms much larger than itself (springs against gravity),
+            // cannot rank the full step any more (the cube at residual
+            // 4e-8: predicted −3e-23 J, noise ±1.5e-15 J on Π = −1.1e-2 J).
+            // The residual can, so it decides.
+            if alpha == cap && et.is_finite() && -slope <= cfg.roundoff_guard * e.abs() {
+                m.gradient(k, &trial, &mut g_trial);
+                if scaled_residual(&g_trial, &scale) < residual {
+                    break Some(trial);
+                }
             }
             alpha *= 0.5;
             if alpha < 1e-10 * cap {

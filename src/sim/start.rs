@@ -205,16 +205,13 @@ pub(crate) fn cloth_shape(m: &Model, k: &[f64]) -> Vec<[f64; 3]> {
 }
 
 /// A model with the same body and contact whose cloth is frozen at `x`:
-/// its only unknowns are the body's pose.
+/// its only unknowns are the body's pose. It has no springs: between
+/// pinned particles they only add a constant to the energy, and every
+/// iteration of the settle would pay for all of them (≈ 2 of a table
+/// simulation's ≈ 45 ms in the optimizer).
 pub(crate) fn frozen_cloth(m: &Model, x: &[[f64; 3]]) -> Model {
     let pinned = vec![true; m.n_particles()];
-    let mut frozen = Model::new(
-        x.to_vec(),
-        m.mass.clone(),
-        m.springs.clone(),
-        &pinned,
-        m.gravity,
-    );
+    let mut frozen = Model::new(x.to_vec(), m.mass.clone(), Vec::new(), &pinned, m.gravity);
     frozen.grid = m.grid.clone();
     frozen.body = m.body.clone();
     frozen.kappa = m.kappa;

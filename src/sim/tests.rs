@@ -899,3 +899,49 @@ fn the_start_shape_is_no_worse_than_flat_and_leads_to_the_same_equilibrium() {
         );
     }
 }
+
+#[test]
+fn dissection_order_is_halves_then_separator_then_body() {
+    let mut input = SimInput::new(Scenario::table());
+    input.cloth.lattice = 11;
+    let m = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+    let order = m.dissection_order().unwrap();
+    let nd = m.ndof();
+    let mut seen = vec![false; nd];
+    for &d in &order {
+        assert!(!seen[d], "unknown {d} twice");
+        seen[d] = true;
+    }
+    assert!(seen.iter().all(|&s| s), "not a permutation");
+    // The body's unknowns are coupled to every particle: last.
+    assert_eq!(&order[nd - 3..], &[nd - 3, nd - 2, nd - 1]);
+    // Free particles are numbered in index order (3 unknowns each); where
+    // does each particle's first unknown sit in the order?
+    let mut place = vec![0; nd];
+    for (k, &d) in order.iter().enumerate() {
+        place[d] = k;
+    }
+    let n = 11;
+    let mut next = 0;
+    let (mut left, mut right, mut middle) = (Vec::new(), Vec::new(), Vec::new());
+    for p in 0..n * n {
+        if m.is_pinned(p) {
+            continue;
+        }
+        let at = place[next];
+        assert_eq!((place[next + 1], place[next + 2]), (at + 1, at + 2));
+        next += 3;
+        match (p % n).cmp(&(n / 2)) {
+            std::cmp::Ordering::Less => left.push(at),
+            std::cmp::Ordering::Greater => right.push(at),
+            std::cmp::Ordering::Equal => middle.push(at),
+        }
+    }
+    // Column n/2 separates the lattice (no spring crosses it): one half,
+    // the other, then the separator just before the body.
+    let max = |v: &[usize]| *v.iter().max().unwrap();
+    let min = |v: &[usize]| *v.iter().min().unwrap();
+    assert!(max(&left) < min(&right), "halves interleave");
+    assert!(max(&right) < min(&middle), "separator not after the halves");
+    assert_eq!(max(&middle) + 3, nd - 3);
+}
