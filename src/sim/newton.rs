@@ -387,8 +387,11 @@ pub fn solve(
     })
 }
 
-/// Scaled residual to which the warm-start stages are solved.
-const WARM_TOL: f64 = 1e-3;
+/// Scaled residual to which the warm-start stages are solved: two digits
+/// (1e-3 cost ≈ 7 % more factorisations over an optimizer run and 50
+/// CMA-ES generations on the table took 19.7–20.1 s instead of 18.4–19.7 s,
+/// BENCHMARKS.md; the coupled solve ends at the same equilibrium).
+const WARM_TOL: f64 = 1e-2;
 
 /// The start when the caller gives none (module `start`): the scaled
 /// membrane shape under the loads, and with a body its pose settled on that
