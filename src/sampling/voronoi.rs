@@ -463,12 +463,16 @@ fn bucket_coords(
     (i, j)
 }
 
+fn dist2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
+}
+
 /// Largest squared distance from `p` to a vertex of `poly`.
 fn radius2(poly: &[Vtx], p: [f64; 2]) -> f64 {
     // A plain comparison (the vertices are finite), not f64::max's NaN rules.
     let mut r2 = 0.0;
     for v in poly {
-        let d = (v.p[0] - p[0]).powi(2) + (v.p[1] - p[1]).powi(2);
+        let d = dist2(v.p, p);
         if d > r2 {
             r2 = d;
         }
@@ -508,8 +512,8 @@ fn clip_bisector(
     tmp.clear();
     let mut r2 = 0.0f64;
     let mut keep = |tmp: &mut Vec<Vtx>, v: Vtx| {
-        let d = (v.p[0] - p[0]).powi(2) + (v.p[1] - p[1]).powi(2);
-        // A plain comparison (the vertices are finite), not f64::max's NaN rules.
+        // As in `radius2`.
+        let d = dist2(v.p, p);
         if d > r2 {
             r2 = d;
         }

@@ -16,8 +16,8 @@
 //!
 //! The sparse Cholesky is faer's, with the symbolic factorisation (nested
 //! dissection on a lattice, AMD otherwise; elimination tree) computed once
-//! per sparsity pattern and kept in a [`Workspace`]. Not here: the model's energy (`model`), the
-//! time-stepping reference (`stepping`).
+//! per sparsity pattern and kept in a [`Workspace`]. Not here: the model's
+//! energy (`model`), the time-stepping reference (`stepping`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -112,19 +112,16 @@ impl Workspace {
             // A lattice is ordered by nested dissection (on the table's
             // 30 × 30 lattice a factorisation costs ≈ 14 % less than in
             // AMD's order, BENCHMARKS.md); anything else by AMD.
-            let order = m.dissection_order();
-            let inverse = order.as_ref().map(|o| {
-                let mut inv = vec![0; o.len()];
-                for (k, &i) in o.iter().enumerate() {
-                    inv[i] = k;
+            let perm = m.dissection_order().map(|order| {
+                let mut inverse = vec![0; order.len()];
+                for (k, &i) in order.iter().enumerate() {
+                    inverse[i] = k;
                 }
-                inv
+                (order, inverse)
             });
-            let ordering = match (&order, &inverse) {
-                (Some(f), Some(i)) => {
-                    SymmetricOrdering::Custom(PermRef::new_checked(f.as_slice(), i.as_slice(), n))
-                }
-                _ => SymmetricOrdering::Amd,
+            let ordering = match &perm {
+                Some((f, i)) => SymmetricOrdering::Custom(PermRef::new_checked(f, i, n)),
+                None => SymmetricOrdering::Amd,
             };
             let symbolic = factorize_symbolic_cholesky(sym, Side::Lower, ordering, params)
                 .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
@@ -327,7 +324,7 @@ pub fn solve(
             let armijo = et <= e + cfg.armijo_c * alpha * slope;
             let roundoff = alpha == cap && (et - e).abs() <= cfg.roundoff_guard * e.abs();
             if et.is_finite() && (armijo || roundoff) {
-                break Some(trial);
+                break Some((trial, None));
             }
             // A predicted decrease below the energy's round-off: Π, a sum
             // of terms much larger than itself (springs against gravity),
@@ -335,9 +332,10 @@ pub fn solve(
             // 4e-8: predicted −3e-23 J, noise ±1.5e-15 J on Π = −1.1e-2 J).
             // The residual can, so it decides.
             if alpha == cap && et.is_finite() && -slope <= cfg.roundoff_guard * e.abs() {
-                m.gradient(k, &trial, &mut g_trial);
+                let eg = m.gradient(k, &trial, &mut g_trial);
                 if scaled_residual(&g_trial, &scale) < residual {
-                    break Some(trial);
+                    // Its gradient is the next iteration's: keep it.
+                    break Some((trial, Some(eg)));
                 }
             }
             alpha *= 0.5;
@@ -345,7 +343,7 @@ pub fn solve(
                 break None;
             }
         };
-        let Some(s_new) = accepted else {
+        let Some((s_new, known)) = accepted else {
             // No decrease along this step: a contact switched on or off
             // inside it (the energy is only C¹ there). Retry from the same
             // state with a stronger μM, i.e. a shorter pseudo-time step.
@@ -371,7 +369,13 @@ pub fn solve(
             mu *= 10.0;
         }
         s = s_new;
-        e = m.gradient(k, &s, &mut g);
+        e = match known {
+            Some(eg) => {
+                std::mem::swap(&mut g, &mut g_trial);
+                eg
+            }
+            None => m.gradient(k, &s, &mut g),
+        };
         residual = scaled_residual(&g, &scale);
         history.push(residual);
     }
