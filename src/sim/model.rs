@@ -822,6 +822,8 @@ impl Model {
             }
         }
         if self.body.is_some() {
+            // Each off-diagonal pair arrives twice, (r, c) and (c, r):
+            // the lower triangle in DoF order takes it once.
             self.contact_derivatives(s, kind, &mut |_, _| {}, &mut |r, c, v| {
                 if r >= c {
                     vals[pattern.slot(r, c)] += v;
@@ -894,44 +896,69 @@ pub(crate) fn spring_block(
 /// blocks from springs, body rows dense (the contact set changes from
 /// iteration to iteration, so the pattern holds every possible coupling and
 /// the symbolic factorisation is computed once).
+///
+/// The matrix is stored in elimination order when one is given
+/// ([`Pattern::ordered`]): the Hessian is then assembled where the
+/// factorisation wants it, instead of being permuted on every
+/// factorisation (≈ 8 % of a table solve in faer's permutation). Callers
+/// address entries and vectors by DoF; only the storage is permuted.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pattern {
     pub n: usize,
     pub col_ptr: Vec<usize>,
     pub row_idx: Vec<usize>,
+    /// (order, position): `order[k]` is the DoF stored k-th and
+    /// `position[d]` where DoF `d` is stored. None: DoF order.
+    perm: Option<(Vec<usize>, Vec<usize>)>,
     diag_slots: Vec<[usize; 6]>,
     spring_slots: Vec<Option<[usize; 9]>>,
 }
 
 impl Pattern {
+    /// The pattern in DoF order.
     pub fn new(m: &Model) -> Pattern {
+        Pattern::ordered(m, None)
+    }
+
+    /// The pattern stored in the elimination order `order` (a permutation
+    /// of the DoFs, `order[k]` eliminated k-th).
+    pub fn ordered(m: &Model, order: Option<Vec<usize>>) -> Pattern {
         let n = m.ndof();
+        let perm = order.map(|order| {
+            debug_assert_eq!(order.len(), n);
+            let mut position = vec![0; n];
+            for (k, &d) in order.iter().enumerate() {
+                position[d] = k;
+            }
+            (order, position)
+        });
+        let pos = |d: usize| perm.as_ref().map_or(d, |(_, p)| p[d]);
         let mut cols: Vec<Vec<usize>> = vec![Vec::new(); n];
+        let mut add = |r: usize, c: usize| {
+            let (r, c) = (pos(r), pos(c));
+            cols[r.min(c)].push(r.max(c));
+        };
         for f in 0..m.n_free() {
             for a in 0..3 {
                 for b in 0..=a {
-                    cols[3 * f + b].push(3 * f + a);
+                    add(3 * f + a, 3 * f + b);
                 }
             }
         }
         for sp in &m.springs {
             let (fi, fj) = (m.free_index[sp.i], m.free_index[sp.j]);
             if fi != PINNED && fj != PINNED && fi != fj {
-                let (lo, hi) = (fi.min(fj), fi.max(fj));
                 for a in 0..3 {
                     for b in 0..3 {
-                        cols[3 * lo + b].push(3 * hi + a);
+                        add(3 * fi + a, 3 * fj + b);
                     }
                 }
             }
         }
         if m.body.is_some() {
-            let nb = m.body_base();
-            for (c, col) in cols.iter_mut().enumerate() {
-                for r in nb..n {
-                    if r >= c {
-                        col.push(r);
-                    }
+            for r in m.body_base()..n {
+                for c in 0..n {
+                    add(r, c);
                 }
             }
         }
@@ -948,6 +975,7 @@ impl Pattern {
             n,
             col_ptr,
             row_idx,
+            perm,
             diag_slots: Vec::new(),
             spring_slots: Vec::new(),
         };
@@ -991,8 +1019,16 @@ impl Pattern {
         self.row_idx.len()
     }
 
-    /// Index of entry (r, c), r ≥ c, in the value array.
+    /// Where DoF `d` is stored.
+    fn position(&self, d: usize) -> usize {
+        self.perm.as_ref().map_or(d, |(_, p)| p[d])
+    }
+
+    /// Index of entry (r, c) of the symmetric matrix (DoFs, either order)
+    /// in the value array.
     pub fn slot(&self, r: usize, c: usize) -> usize {
+        let (r, c) = (self.position(r), self.position(c));
+        let (r, c) = (r.max(c), r.min(c));
         let (s, e) = (self.col_ptr[c], self.col_ptr[c + 1]);
         match self.row_idx[s..e].binary_search(&r) {
             Ok(i) => s + i,
@@ -1000,14 +1036,40 @@ impl Pattern {
         }
     }
 
-    /// y += H x for the symmetric matrix stored as its lower triangle.
+    /// `out[k] = x[order[k]]`: a DoF vector in storage order.
+    pub fn to_storage(&self, x: &[f64], out: &mut [f64]) {
+        match &self.perm {
+            Some((order, _)) => {
+                for (o, &d) in out.iter_mut().zip(order) {
+                    *o = x[d];
+                }
+            }
+            None => out.copy_from_slice(x),
+        }
+    }
+
+    /// The inverse of [`Pattern::to_storage`].
+    pub fn from_storage(&self, x: &[f64], out: &mut [f64]) {
+        match &self.perm {
+            Some((order, _)) => {
+                for (&v, &d) in x.iter().zip(order) {
+                    out[d] = v;
+                }
+            }
+            None => out.copy_from_slice(x),
+        }
+    }
+
+    /// y += H x for the symmetric matrix stored as its lower triangle
+    /// (x and y by DoF).
     pub fn mul_add(&self, vals: &[f64], x: &[f64], y: &mut [f64]) {
+        let dof = |k: usize| self.perm.as_ref().map_or(k, |(o, _)| o[k]);
         for c in 0..self.n {
             for t in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[t];
-                y[r] += vals[t] * x[c];
-                if r != c {
-                    y[c] += vals[t] * x[r];
+                let (r, cd) = (dof(self.row_idx[t]), dof(c));
+                y[r] += vals[t] * x[cd];
+                if r != cd {
+                    y[cd] += vals[t] * x[r];
                 }
             }
         }

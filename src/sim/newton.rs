@@ -23,7 +23,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::mat::MatMut;
-use faer::perm::PermRef;
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
@@ -60,6 +59,8 @@ struct Cached {
     vals: Vec<f64>,
     /// The factor's values, reused between iterations and solves.
     l_values: Vec<f64>,
+    /// A right-hand side in the pattern's storage order.
+    rhs: Vec<f64>,
     /// Scratch of the numeric factorisation and of the triangular solves,
     /// allocated once: with a population evaluated in parallel the solver
     /// must not allocate per iteration.
@@ -93,15 +94,24 @@ impl Workspace {
     fn prepare(&mut self, m: &Model) -> Result<&mut Cached, SimError> {
         let key = PatternKey::of(m);
         if self.cache.as_ref().is_none_or(|c| c.key != key) {
-            let pattern = Pattern::new(m);
+            // A lattice is ordered by nested dissection (on the table's
+            // 30 × 30 lattice a factorisation costs ≈ 14 % less than in
+            // AMD's order, BENCHMARKS.md), and the pattern is stored in
+            // that order so that faer factors it as it is; anything else
+            // is left to AMD.
+            let order = m.dissection_order();
+            let ordering = if order.is_some() {
+                SymmetricOrdering::Identity
+            } else {
+                SymmetricOrdering::Amd
+            };
+            let pattern = Pattern::ordered(m, order);
             let n = pattern.n;
-            let sym = SymbolicSparseColMatRef::new_checked(
-                n,
-                n,
-                &pattern.col_ptr,
-                None,
-                &pattern.row_idx,
-            );
+            // faer's symbolic analysis reads the upper triangle (the other
+            // orderings permute into it first); the numeric factorisation
+            // takes the lower one as stored.
+            let (up_ptr, up_idx) = transpose(n, &pattern.col_ptr, &pattern.row_idx);
+            let sym = SymbolicSparseColMatRef::new_checked(n, n, &up_ptr, None, &up_idx);
             // Supernodal always: the lattice's 3 × 3 blocks and the body's
             // dense rows make supernodes wide enough that dense kernels beat
             // the simplicial column loop faer's heuristic picks here.
@@ -109,21 +119,7 @@ impl Workspace {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
             };
-            // A lattice is ordered by nested dissection (on the table's
-            // 30 × 30 lattice a factorisation costs ≈ 14 % less than in
-            // AMD's order, BENCHMARKS.md); anything else by AMD.
-            let perm = m.dissection_order().map(|order| {
-                let mut inverse = vec![0; order.len()];
-                for (k, &i) in order.iter().enumerate() {
-                    inverse[i] = k;
-                }
-                (order, inverse)
-            });
-            let ordering = match &perm {
-                Some((f, i)) => SymmetricOrdering::Custom(PermRef::new_checked(f, i, n)),
-                None => SymmetricOrdering::Amd,
-            };
-            let symbolic = factorize_symbolic_cholesky(sym, Side::Lower, ordering, params)
+            let symbolic = factorize_symbolic_cholesky(sym, Side::Upper, ordering, params)
                 .map_err(|e| SimError::Factorization(format!("symbolic analysis: {e:?}")))?;
             let owned = SymbolicSparseColMat::new_checked(
                 n,
@@ -135,6 +131,7 @@ impl Workspace {
             let diag = (0..n).map(|i| pattern.slot(i, i)).collect();
             let vals = vec![0.0; pattern.nnz()];
             let l_values = vec![0.0; symbolic.len_val()];
+            let rhs = vec![0.0; n];
             let req = StackReq::any_of(&[
                 symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
                 symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
@@ -149,11 +146,32 @@ impl Workspace {
                 diag,
                 vals,
                 l_values,
+                rhs,
                 scratch,
             });
         }
         Ok(self.cache.as_mut().expect("cache filled above"))
     }
+}
+
+/// The transpose of an n × n CSC pattern, rows sorted.
+fn transpose(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
+    let mut ptr = vec![0; n + 1];
+    for &r in row_idx {
+        ptr[r + 1] += 1;
+    }
+    for c in 0..n {
+        ptr[c + 1] += ptr[c];
+    }
+    let mut fill = ptr.clone();
+    let mut idx = vec![0; row_idx.len()];
+    for c in 0..n {
+        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
+            idx[fill[r]] = c;
+            fill[r] += 1;
+        }
+    }
+    (ptr, idx)
 }
 
 impl Cached {
@@ -174,16 +192,19 @@ impl Cached {
             .is_ok()
     }
 
-    /// Solve with the last successful factorisation, in place.
+    /// Solve with the last successful factorisation, in place (`rhs` by
+    /// DoF).
     fn solve(&mut self, rhs: &mut [f64]) {
         let n = rhs.len();
+        self.pattern.to_storage(rhs, &mut self.rhs);
         let llt = LltRef::<usize, f64>::new(&self.symbolic, &self.l_values);
         llt.solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            MatMut::from_column_major_slice_mut(&mut self.rhs, n, 1),
             Par::Seq,
             MemStack::new(&mut self.scratch),
         );
+        self.pattern.from_storage(&self.rhs, rhs);
     }
 }
 
@@ -427,7 +448,14 @@ fn warm_start(
         x: start::cloth_shape(&cloth, k),
         b: [0.0; 3],
     };
-    let x = solve(ws_cloth, &cloth, k, cfg, Some(s0), cancel)?.state.x;
+    let x = match solve(ws_cloth, &cloth, k, cfg, Some(s0.clone()), cancel) {
+        Ok(sol) => sol.state.x,
+        Err(SimError::Cancelled) => return Err(SimError::Cancelled),
+        // Only a start: the scaled membrane itself, unrefined, is still
+        // one (never worse in energy than the flat sheet), and the
+        // coupled solve decides.
+        Err(_) => s0.x,
+    };
     let frozen = start::frozen_cloth(m, &x);
     let placed = frozen.place_body(x);
     let ws_body = ws.body.get_or_insert_with(Box::default);

@@ -945,3 +945,44 @@ fn dissection_order_is_halves_then_separator_then_body() {
     assert!(max(&right) < min(&middle), "separator not after the halves");
     assert_eq!(max(&middle) + 3, nd - 3);
 }
+
+#[test]
+fn hessian_stored_in_elimination_order_is_the_same_matrix() {
+    // The table in contact (so the body rows hold values), assembled once
+    // in DoF order and once in the dissection order the solver stores.
+    let mut input = SimInput::new(Scenario::table());
+    input.cloth.lattice = 9;
+    let m = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+    let k = vec![100.0; m.springs.len()];
+    let mut s = m.place_body(m.initial_state().x);
+    s.b[0] -= 0.004; // pressed in: contacts active
+    s.b[1] = 0.03;
+    let plain = Pattern::new(&m);
+    let ordered = Pattern::ordered(&m, m.dissection_order());
+    assert_eq!(plain.nnz(), ordered.nnz());
+    let (mut v0, mut v1) = (vec![0.0; plain.nnz()], vec![0.0; ordered.nnz()]);
+    m.hessian(&k, &s, HessianKind::Exact, &plain, &mut v0);
+    m.hessian(&k, &s, HessianKind::Exact, &ordered, &mut v1);
+    let nd = m.ndof();
+    assert!(m.contact_wrench(&s).active > 0, "no active contact");
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let x: Vec<f64> = (0..nd).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let (mut y0, mut y1) = (vec![0.0; nd], vec![0.0; nd]);
+    plain.mul_add(&v0, &x, &mut y0);
+    ordered.mul_add(&v1, &x, &mut y1);
+    let scale = y0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    assert!(scale > 0.0);
+    // The body rows carry contact terms, so the product must use them.
+    assert!(y0[nd - 3..].iter().any(|v| v.abs() > 0.0));
+    for (a, b) in y0.iter().zip(&y1) {
+        assert!((a - b).abs() <= 1e-12 * scale, "{a} vs {b}");
+    }
+    assert_eq!(ordered.slot(nd - 1, 0), ordered.slot(0, nd - 1));
+    // Storage order and back is the identity.
+    let mut st = vec![0.0; nd];
+    let mut back = vec![0.0; nd];
+    ordered.to_storage(&x, &mut st);
+    ordered.from_storage(&st, &mut back);
+    assert_eq!(back, x);
+    assert_ne!(st, x, "the dissection order is not the identity");
+}
