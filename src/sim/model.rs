@@ -914,6 +914,11 @@ pub struct Pattern {
     spring_slots: Vec<Option<[usize; 9]>>,
 }
 
+/// Where DoF `d` is stored under `perm` (a [`Pattern`]'s storage order).
+fn position(perm: &Option<(Vec<usize>, Vec<usize>)>, d: usize) -> usize {
+    perm.as_ref().map_or(d, |(_, p)| p[d])
+}
+
 impl Pattern {
     /// The pattern in DoF order.
     pub fn new(m: &Model) -> Pattern {
@@ -932,10 +937,9 @@ impl Pattern {
             }
             (order, position)
         });
-        let pos = |d: usize| perm.as_ref().map_or(d, |(_, p)| p[d]);
         let mut cols: Vec<Vec<usize>> = vec![Vec::new(); n];
         let mut add = |r: usize, c: usize| {
-            let (r, c) = (pos(r), pos(c));
+            let (r, c) = (position(&perm, r), position(&perm, c));
             cols[r.min(c)].push(r.max(c));
         };
         for f in 0..m.n_free() {
@@ -1019,15 +1023,10 @@ impl Pattern {
         self.row_idx.len()
     }
 
-    /// Where DoF `d` is stored.
-    fn position(&self, d: usize) -> usize {
-        self.perm.as_ref().map_or(d, |(_, p)| p[d])
-    }
-
     /// Index of entry (r, c) of the symmetric matrix (DoFs, either order)
     /// in the value array.
     pub fn slot(&self, r: usize, c: usize) -> usize {
-        let (r, c) = (self.position(r), self.position(c));
+        let (r, c) = (position(&self.perm, r), position(&self.perm, c));
         let (r, c) = (r.max(c), r.min(c));
         let (s, e) = (self.col_ptr[c], self.col_ptr[c + 1]);
         match self.row_idx[s..e].binary_search(&r) {
