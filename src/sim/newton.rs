@@ -14,6 +14,13 @@
 //! when even the predicted decrease is below that level, a full step that
 //! lowers the residual is.
 //!
+//! Near a saddle (scaled residual below `SADDLE_RESIDUAL` and the exact
+//! Hessian still indefinite: a body balanced before it tips) projection is
+//! slow to leave it, so from then on the exact Hessian is shifted by σM
+//! until it factors instead; and a full step of a modified (projected or
+//! shifted) Hessian that lowered Π is tried at 2α, 4α, … while Π keeps
+//! falling (`expand`).
+//!
 //! The sparse Cholesky is faer's, with the symbolic factorisation (nested
 //! dissection on a lattice, AMD otherwise; elimination tree) computed once
 //! per sparsity pattern and kept in a [`Workspace`]. Not here: the model's
@@ -280,7 +287,47 @@ pub fn solve(
     let mut g_trial = vec![0.0; n];
     let mut projected = 0;
     let mut it = 0;
-    while residual > cfg.tol {
+    // Saddle mode (see `SADDLE_RESIDUAL`) and its last working shift σ,
+    // from which the next iteration's search starts (σ/10, ×10 steps).
+    let mut saddle_mode = false;
+    let mut sigma = 0.0f64;
+    // Whether the last factorisation was of a modified Hessian (then the
+    // rest it found may be a saddle, and is checked); `escapes` counts the
+    // saddles left so far.
+    let mut last_modified = true;
+    let mut escapes = 0;
+    loop {
+        if residual <= cfg.tol {
+            if !last_modified {
+                break;
+            }
+            let v = match negative_curvature(cache, m, k, &s, &mass, sigma.max(cfg.mu_singular)) {
+                Curvature::Positive | Curvature::Unknown => break,
+                Curvature::Negative(v) if escapes < MAX_ESCAPES => v,
+                Curvature::Negative(_) => {
+                    return Err(SimError::NotConverged {
+                        solver: SolverKind::Newton,
+                        iterations: it,
+                        residual,
+                        tol: cfg.tol,
+                        reason: format!(
+                            "every rest found was unstable (a saddle), {MAX_ESCAPES} left"
+                        ),
+                    });
+                }
+            };
+            let Some(s_new) = descend_from_saddle(m, k, &s, e, &g, v) else {
+                // No lower energy along the negative curvature: it is
+                // round-off flat, the rest marginally stable.
+                break;
+            };
+            escapes += 1;
+            saddle_mode = true;
+            s = s_new;
+            e = m.gradient(k, &s, &mut g);
+            residual = scaled_residual(&g, &scale);
+            history.push(residual);
+        }
         if it >= cfg.max_iterations {
             return Err(SimError::NotConverged {
                 solver: SolverKind::Newton,
@@ -297,19 +344,40 @@ pub fn solve(
         let mut kind = HessianKind::Exact;
         let mut shift = mu;
 
+        // The Hessian is assembled once per kind; shifts only add to its
+        // diagonal (the factorisation leaves `vals` untouched).
+        let mut assembled = false;
+        let mut applied = 0.0;
         loop {
-            m.hessian(k, &s, kind, &cache.pattern, &mut cache.vals);
-            if shift > 0.0 {
+            if !assembled {
+                m.hessian(k, &s, kind, &cache.pattern, &mut cache.vals);
+                assembled = true;
+                applied = 0.0;
+            }
+            if shift != applied {
                 for (i, &slot) in cache.diag.iter().enumerate() {
-                    cache.vals[slot] += shift * mass[i];
+                    cache.vals[slot] += (shift - applied) * mass[i];
                 }
+                applied = shift;
             }
             if cache.factor() {
+                if kind == HessianKind::Exact && saddle_mode {
+                    sigma = shift;
+                }
                 break;
+            }
+            if kind == HessianKind::Exact && residual < SADDLE_RESIDUAL {
+                saddle_mode = true;
+            }
+            if kind == HessianKind::Exact && saddle_mode && shift < MAX_SADDLE_SHIFT {
+                shift = (shift * 10.0).max((0.1 * sigma).max(cfg.mu_singular));
+                continue;
             }
             if kind == HessianKind::Exact {
                 kind = HessianKind::Projected;
                 projected += 1;
+                assembled = false;
+                shift = mu;
             } else {
                 // Projected and still singular (a flat, unloaded region at
                 // μ = 0): regularise more.
@@ -321,6 +389,7 @@ pub fn solve(
                 }
             }
         }
+        last_modified = kind == HessianKind::Projected || shift > 0.0;
         for (di, gi) in d.iter_mut().zip(&g) {
             *di = -gi;
         }
@@ -345,6 +414,11 @@ pub fn solve(
             let armijo = et <= e + cfg.armijo_c * alpha * slope;
             let roundoff = alpha == cap && (et - e).abs() <= cfg.roundoff_guard * e.abs();
             if et.is_finite() && (armijo || roundoff) {
+                // Only a modified Hessian's step may be too short.
+                let modified = kind == HessianKind::Projected || shift > mu;
+                if modified && alpha == cap && armijo && !roundoff {
+                    break Some((expand(m, k, &s, &d, trial, et, cap), None));
+                }
                 break Some((trial, None));
             }
             // A predicted decrease below the energy's round-off: Π, a sum
@@ -410,6 +484,203 @@ pub fn solve(
         projected,
         solver: SolverKind::Newton,
     })
+}
+
+/// Below this scaled residual an exact Hessian that is not positive
+/// definite is shifted, H + σM with the smallest σ ∈ {σ_prev/10 · 10^j}
+/// that factors, instead of projected — and stays so for the rest of the
+/// solve (saddle mode).
+///
+/// Why: a small residual with an indefinite Hessian means a saddle is
+/// near (the cube balanced on the rim of a soft dip before it tips). The
+/// projected Hessian replaces the way down by positive curvature, so its
+/// steps first converge *to* the saddle and then leave it by a factor
+/// 1 + |λ|/λ_p per iteration: 1.35 on the cube on the gradient map, 1.016
+/// on circles with circles-tangent, where Newton needed 897 iterations and
+/// under the thesis model did not converge in 1 000. The shifted exact
+/// Hessian keeps that curvature's sign information (the step along it
+/// grows by σ/(σ − |λ|)) and converged there in 43 and 21 iterations.
+/// A sweep of 192 cases (8 densities, 6 directions, both stiffness
+/// models, table and cube) had no failure, where projection alone failed
+/// twice within 300 iterations; the table's 16 are unchanged. Staying in
+/// the mode matters: switching back to projection once the residual grew again
+/// brought the slow crawl back (60 instead of 43). Far from equilibrium
+/// projection stays the better choice (always shifting: the table 21
+/// iterations instead of 16).
+const SADDLE_RESIDUAL: f64 = 1e-2;
+
+/// Largest σ (s⁻², mass-scaled like μ) tried before projecting after all:
+/// far above every spring's k/m, so a Hessian still indefinite there has
+/// curvature no shift of sensible size fixes.
+const MAX_SADDLE_SHIFT: f64 = 1e8;
+
+/// Longest expansion of a modified step, in doublings of the full step.
+const MAX_EXPANSIONS: u32 = 10;
+
+/// A full step of a *modified* Hessian (projected, or shifted in saddle
+/// mode) that lowered the energy, pushed further (2α, 4α, … while Π keeps
+/// falling, within the model's step cap).
+///
+/// Why: both modifications make the way down off a saddle look stiffer
+/// than it is, so their full step is often too short along it, and Π
+/// keeps falling for several step lengths; each doubling costs one
+/// energy. Measured: with projection alone, the cube on gradient with
+/// circles-tangent went from 129 to 65 iterations, on circles with
+/// circles-tangent from 897 to 554; with the saddle shift, expanding its
+/// steps too took the 192-case sweep from 3 800 to 3 736 iterations (the
+/// first of those cases 68 → 42). An exact-Hessian step is never
+/// expanded: its length is right, and the quadratic tail must not be
+/// disturbed.
+fn expand(
+    m: &Model,
+    k: &[f64],
+    s: &State,
+    d: &[f64],
+    mut best: State,
+    mut e_best: f64,
+    cap: f64,
+) -> State {
+    let limit = m.max_step().map_or(f64::INFINITY, |ms| ms / m.step_size(d));
+    let mut alpha = cap;
+    for _ in 0..MAX_EXPANSIONS {
+        alpha *= 2.0;
+        if alpha > limit {
+            break;
+        }
+        let trial = m.step(s, d, alpha);
+        let et = m.energy(k, &trial);
+        if !(et < e_best) {
+            break;
+        }
+        best = trial;
+        e_best = et;
+    }
+    best
+}
+
+/// Saddles left per solve before a rest that is still unstable is an
+/// error.
+const MAX_ESCAPES: usize = 3;
+
+/// Inverse iterations for the direction of negative curvature.
+const INVERSE_ITERATIONS: usize = 60;
+
+/// What the exact Hessian at a stationary point says about it.
+enum Curvature {
+    /// Positive definite: a stable rest.
+    Positive,
+    /// A direction v (|v|_M = 1) with vᵀHv < 0: a saddle, and the way off.
+    Negative(Vec<f64>),
+    /// Not positive definite, yet no shift up to `MAX_SADDLE_SHIFT` makes
+    /// it so or inverse iteration finds no negative Rayleigh quotient:
+    /// a singular, flat direction rather than a way down.
+    Unknown,
+}
+
+/// Classify the stationary point `s`. Only called when the last iteration
+/// factored a modified Hessian: Newton with the exact one converges only
+/// to points where it is positive definite, but a projected or shifted
+/// step can stop on a saddle, typically a symmetric one (a cube on a map
+/// symmetric about its row tips straight toward the middle and sits
+/// balanced against tipping sideways: the step never leaves the symmetric
+/// subspace it started in).
+///
+/// The direction: inverse iteration with the shifted factorisation,
+/// (H + σM) w = M v, which amplifies the eigenvector of H v = λ M v with
+/// the most negative λ (the one nearest −σ) fastest.
+fn negative_curvature(
+    cache: &mut Cached,
+    m: &Model,
+    k: &[f64],
+    s: &State,
+    mass: &[f64],
+    sigma0: f64,
+) -> Curvature {
+    m.hessian(k, s, HessianKind::Exact, &cache.pattern, &mut cache.vals);
+    if cache.factor() {
+        return Curvature::Positive;
+    }
+    let (mut sigma, mut applied) = (sigma0, 0.0);
+    loop {
+        for (i, &slot) in cache.diag.iter().enumerate() {
+            cache.vals[slot] += (sigma - applied) * mass[i];
+        }
+        applied = sigma;
+        if cache.factor() {
+            break;
+        }
+        sigma *= 10.0;
+        if sigma > MAX_SADDLE_SHIFT {
+            return Curvature::Unknown;
+        }
+    }
+    // A fixed, deterministic start with components on every DoF (so on
+    // the antisymmetric modes a symmetric state lacks).
+    let n = mass.len();
+    let mut v: Vec<f64> = (0..n)
+        .map(|i| ((i * 7919 + 13) % 2003) as f64 / 1001.0 - 1.0)
+        .collect();
+    let mut hv = vec![0.0; n];
+    let mut lambda = f64::INFINITY;
+    for _ in 0..INVERSE_ITERATIONS {
+        for (vi, mi) in v.iter_mut().zip(mass) {
+            *vi *= mi;
+        }
+        cache.solve(&mut v);
+        let norm = v
+            .iter()
+            .zip(mass)
+            .map(|(a, mi)| a * a * mi)
+            .sum::<f64>()
+            .sqrt();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Curvature::Unknown;
+        }
+        v.iter_mut().for_each(|a| *a /= norm);
+        // Rayleigh quotient of H = (H + σM) − σM, with |v|_M = 1.
+        hv.iter_mut().for_each(|a| *a = 0.0);
+        cache.pattern.mul_add(&cache.vals, &v, &mut hv);
+        let next = v.iter().zip(&hv).map(|(a, b)| a * b).sum::<f64>() - sigma;
+        let settled = (next - lambda).abs() <= 1e-6 * next.abs();
+        lambda = next;
+        if lambda < 0.0 && settled {
+            break;
+        }
+    }
+    if lambda < 0.0 {
+        Curvature::Negative(v)
+    } else {
+        Curvature::Unknown
+    }
+}
+
+/// A state of lower energy than the saddle `s` along ±v (the sign that
+/// does not climb the residual gradient), from a displacement of the
+/// model's step cap (1 mm without a body), halving until Π falls.
+fn descend_from_saddle(
+    m: &Model,
+    k: &[f64],
+    s: &State,
+    e: f64,
+    g: &[f64],
+    mut v: Vec<f64>,
+) -> Option<State> {
+    let size = m.step_size(&v);
+    if !(size > 0.0) {
+        return None;
+    }
+    let slope: f64 = g.iter().zip(&v).map(|(a, b)| a * b).sum();
+    let scale = m.max_step().unwrap_or(1e-3) / size * if slope > 0.0 { -1.0 } else { 1.0 };
+    v.iter_mut().for_each(|a| *a *= scale);
+    let mut alpha = 1.0;
+    for _ in 0..30 {
+        let trial = m.step(s, &v, alpha);
+        if m.energy(k, &trial) < e {
+            return Some(trial);
+        }
+        alpha *= 0.5;
+    }
+    None
 }
 
 /// Scaled residual to which the warm-start stages are solved: two digits

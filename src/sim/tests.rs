@@ -986,3 +986,59 @@ fn hessian_stored_in_elimination_order_is_the_same_matrix() {
     assert_eq!(back, x);
     assert_ne!(st, x, "the dissection order is not the identity");
 }
+
+#[test]
+fn cube_on_soft_maps_comes_to_a_stable_rest() {
+    // Maps under which the cube, on cloth soft where it stands, passes
+    // near saddles: balanced before it tips, or tipped straight toward the
+    // middle of a map symmetric about its row and balanced against
+    // tipping sideways. With projection alone, the first three ran out of
+    // their 100 iterations and the last stopped on such a symmetric
+    // saddle (an exact Hessian that is not positive definite).
+    let example = |name: &str| crate::maps::examples::png(name, 256).unwrap();
+    let limits = crate::maps::DecodeLimits::default();
+    let gradient = DensityMap::from_png(&example("gradient"), fabric(), &limits).unwrap();
+    let circles = DensityMap::from_png(&example("circles"), fabric(), &limits).unwrap();
+    let tangent = DirectionMap::from_png(&example("circles-tangent"), fabric(), &limits).unwrap();
+    let cases = [
+        (&gradient, None, StiffnessModel::Default),
+        (&gradient, Some(&tangent), StiffnessModel::Thesis),
+        (&circles, Some(&tangent), StiffnessModel::Default),
+        (&circles, None, StiffnessModel::Default),
+    ];
+    let mut ws = Workspace::new();
+    for (density, direction, stiffness) in cases {
+        let mut input = SimInput::new(Scenario::cube());
+        input.density = Some(density);
+        input.direction = direction;
+        input.stiffness = stiffness;
+        let what = format!("direction {} {stiffness:?}", direction.is_some());
+        let r = simulate_with(&mut ws, &input).unwrap_or_else(|e| panic!("{what}: {e}"));
+        assert!(r.residual <= input.solver.newton.tol, "{what}");
+        let b = r.body.as_ref().unwrap();
+        // The soft side gives way: the cube tips further than on uniform
+        // cloth's 5° bound, toward the middle.
+        assert!(b.tilt_deg >= 5.0 && b.tilt_toward[0] > 0.9, "{what}: {b:?}");
+        // Statics: the contacts carry the weight. (Not a zero torque: the
+        // held yaw takes a torque about z, and with the top tilted the
+        // pose's rotation DoFs mix it into x and y.)
+        let mg = CubeSpec::preset().mass_kg * input.cloth.gravity;
+        assert!((b.contact_force[2] - mg).abs() < 1e-8 * mg, "{what}");
+        // Stable: the exact Hessian at the rest is positive definite.
+        let model = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+        let k = spring_stiffness(&input).unwrap();
+        let mut rhs = vec![1.0; model.ndof()];
+        newton::solve_exact_hessian(&mut ws, &model, &k, &adjoint::state_of(&r), &mut rhs)
+            .unwrap_or_else(|e| panic!("{what}: {e}"));
+    }
+    // The physical path to rest, the time-stepping reference
+    // (`simulate --scenario cube --density gradient.png --solver
+    // stepping`: 264 122 steps, 194 s), brings the first case to a tilt of
+    // 15.2720°, off the symmetric plane (toward (0.994, 0.109)): the same
+    // rest.
+    let mut input = SimInput::new(Scenario::cube());
+    input.density = Some(&gradient);
+    let b = simulate_with(&mut ws, &input).unwrap().body.unwrap();
+    assert!((b.tilt_deg - 15.2720).abs() < 0.01, "{b:?}");
+    assert!(b.tilt_toward[1].abs() > 0.05, "{b:?}");
+}
