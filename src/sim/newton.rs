@@ -292,8 +292,8 @@ pub fn solve(
     let mut saddle_mode = false;
     let mut sigma = 0.0f64;
     // Whether the last factorisation was of a modified Hessian (then the
-    // rest it found may be a saddle, and is checked); `escapes` counts the
-    // saddles left so far.
+    // rest it found may be a saddle, and is checked: one more
+    // factorisation); `escapes` counts the saddles left so far.
     let mut last_modified = true;
     let mut escapes = 0;
     loop {
@@ -389,7 +389,10 @@ pub fn solve(
                 }
             }
         }
-        last_modified = kind == HessianKind::Projected || shift > 0.0;
+        // A factorisation of H + shift·M with shift ≤ μ_singular (1e-2 s⁻²:
+        // a minute-long period) certifies the curvature as far as it
+        // matters.
+        last_modified = kind == HessianKind::Projected || shift > cfg.mu_singular;
         for (di, gi) in d.iter_mut().zip(&g) {
             *di = -gi;
         }
@@ -549,7 +552,7 @@ fn expand(
         }
         let trial = m.step(s, d, alpha);
         let et = m.energy(k, &trial);
-        if !(et < e_best) {
+        if et.is_nan() || et >= e_best {
             break;
         }
         best = trial;
@@ -666,7 +669,7 @@ fn descend_from_saddle(
     mut v: Vec<f64>,
 ) -> Option<State> {
     let size = m.step_size(&v);
-    if !(size > 0.0) {
+    if size.is_nan() || size <= 0.0 {
         return None;
     }
     let slope: f64 = g.iter().zip(&v).map(|(a, b)| a * b).sum();
