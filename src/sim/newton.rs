@@ -252,7 +252,20 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0f64, |a, &x| a.max(x.abs()))
 }
 
-/// Solve ∇Π = 0 from `start` (the flat cloth by default).
+/// Which stationary points a solve may end on.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Rest {
+    /// Only stable ones: a rest reached by a modified Hessian's step is
+    /// checked and a saddle left (`negative_curvature`).
+    Stable,
+    /// Any: the warm-start stages, whose result is only a start for the
+    /// coupled solve. (Checking them too cost 4.5 factorisations per
+    /// simulation in a 50-generation table optimization, 24 208 instead
+    /// of 20 624; the coupled solve's own checks cost 0.7, 538 in all.)
+    Any,
+}
+
+/// Solve ∇Π = 0 from `start` (the flat cloth by default) to a stable rest.
 pub fn solve(
     ws: &mut Workspace,
     m: &Model,
@@ -260,6 +273,18 @@ pub fn solve(
     cfg: &NewtonConfig,
     start: Option<State>,
     cancel: Option<&AtomicBool>,
+) -> Result<Solution, SimError> {
+    solve_to(ws, m, k, cfg, start, cancel, Rest::Stable)
+}
+
+fn solve_to(
+    ws: &mut Workspace,
+    m: &Model,
+    k: &[f64],
+    cfg: &NewtonConfig,
+    start: Option<State>,
+    cancel: Option<&AtomicBool>,
+    rest: Rest,
 ) -> Result<Solution, SimError> {
     let n = m.ndof();
     let mut s = match start {
@@ -298,7 +323,7 @@ pub fn solve(
     let mut escapes = 0;
     loop {
         if residual <= cfg.tol {
-            if !last_modified {
+            if !last_modified || rest == Rest::Any {
                 break;
             }
             let v = match negative_curvature(cache, m, k, &s, &mass, sigma.max(cfg.mu_singular)) {
@@ -722,7 +747,15 @@ fn warm_start(
         x: start::cloth_shape(&cloth, k),
         b: [0.0; 3],
     };
-    let x = match solve(ws_cloth, &cloth, k, cfg, Some(s0.clone()), cancel) {
+    let x = match solve_to(
+        ws_cloth,
+        &cloth,
+        k,
+        cfg,
+        Some(s0.clone()),
+        cancel,
+        Rest::Any,
+    ) {
         Ok(sol) => sol.state.x,
         Err(SimError::Cancelled) => return Err(SimError::Cancelled),
         // Only a start: the scaled membrane itself, unrefined, is still
@@ -733,7 +766,15 @@ fn warm_start(
     let frozen = start::frozen_cloth(m, &x);
     let placed = frozen.place_body(x);
     let ws_body = ws.body.get_or_insert_with(Box::default);
-    let b = match solve(ws_body, &frozen, k, cfg, Some(placed.clone()), cancel) {
+    let b = match solve_to(
+        ws_body,
+        &frozen,
+        k,
+        cfg,
+        Some(placed.clone()),
+        cancel,
+        Rest::Any,
+    ) {
         Ok(sol) => sol.state.b,
         Err(SimError::Cancelled) => return Err(SimError::Cancelled),
         // The body found no rest on the frozen shape (it can only slide
