@@ -221,7 +221,8 @@ pub struct Solution {
     pub state: State,
     pub iterations: usize,
     /// Scaled residual (max over DoFs of |∂Π/∂q| / weight) after each
-    /// iteration, starting with the initial state's.
+    /// iteration (and after each step off a saddle), starting with the
+    /// initial state's.
     pub history: Vec<f64>,
     pub residual: f64,
     /// |∇Π|∞ in newtons (N·m for rotations).
