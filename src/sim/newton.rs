@@ -199,6 +199,14 @@ impl Cached {
             .is_ok()
     }
 
+    /// Add `delta`·M to the assembled values' diagonal (a change of the
+    /// μM or σM shift without assembling again).
+    fn add_shift(&mut self, delta: f64, mass: &[f64]) {
+        for (i, &slot) in self.diag.iter().enumerate() {
+            self.vals[slot] += delta * mass[i];
+        }
+    }
+
     /// Solve with the last successful factorisation, in place (`rhs` by
     /// DoF).
     fn solve(&mut self, rhs: &mut [f64]) {
@@ -381,9 +389,7 @@ fn solve_to(
                 applied = 0.0;
             }
             if shift != applied {
-                for (i, &slot) in cache.diag.iter().enumerate() {
-                    cache.vals[slot] += (shift - applied) * mass[i];
-                }
+                cache.add_shift(shift - applied, &mass);
                 applied = shift;
             }
             if cache.factor() {
@@ -631,9 +637,7 @@ fn negative_curvature(
     }
     let (mut sigma, mut applied) = (sigma0, 0.0);
     loop {
-        for (i, &slot) in cache.diag.iter().enumerate() {
-            cache.vals[slot] += (sigma - applied) * mass[i];
-        }
+        cache.add_shift(sigma - applied, mass);
         applied = sigma;
         if cache.factor() {
             break;
@@ -740,7 +744,9 @@ fn warm_start(
         tol: cfg.tol.max(WARM_TOL),
         ..cfg.clone()
     };
-    let cfg = &rough;
+    let rough_solve = |ws: &mut Workspace, m: &Model, s: State| {
+        solve_to(ws, m, k, &rough, Some(s), cancel, Rest::Any)
+    };
     // The cloth under the body's weight, carried at its contact points.
     let cloth = start::loaded_cloth(m);
     let ws_cloth = ws.cloth.get_or_insert_with(Box::default);
@@ -748,15 +754,7 @@ fn warm_start(
         x: start::cloth_shape(&cloth, k),
         b: [0.0; 3],
     };
-    let x = match solve_to(
-        ws_cloth,
-        &cloth,
-        k,
-        cfg,
-        Some(s0.clone()),
-        cancel,
-        Rest::Any,
-    ) {
+    let x = match rough_solve(ws_cloth, &cloth, s0.clone()) {
         Ok(sol) => sol.state.x,
         Err(SimError::Cancelled) => return Err(SimError::Cancelled),
         // Only a start: the scaled membrane itself, unrefined, is still
@@ -767,15 +765,7 @@ fn warm_start(
     let frozen = start::frozen_cloth(m, &x);
     let placed = frozen.place_body(x);
     let ws_body = ws.body.get_or_insert_with(Box::default);
-    let b = match solve_to(
-        ws_body,
-        &frozen,
-        k,
-        cfg,
-        Some(placed.clone()),
-        cancel,
-        Rest::Any,
-    ) {
+    let b = match rough_solve(ws_body, &frozen, placed.clone()) {
         Ok(sol) => sol.state.b,
         Err(SimError::Cancelled) => return Err(SimError::Cancelled),
         // The body found no rest on the frozen shape (it can only slide
