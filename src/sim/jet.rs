@@ -1,5 +1,7 @@
-//! Second-order forward-mode automatic differentiation over a fixed number
-//! of variables: a value with its gradient and full Hessian.
+//! Forward-mode automatic differentiation over a fixed number of
+//! variables: a value with its gradient and full Hessian ([`Jet`]), or with
+//! its gradient only ([`Dual`], for the gradient evaluations that read no
+//! Hessian).
 //!
 //! Used for the small, geometry-heavy energy terms (leg tip against a cloth
 //! triangle, cloth vertex against a box, the body's tilt rotation) whose
@@ -39,10 +41,11 @@ impl<const N: usize> Jet<N> {
         let mut r = Self::constant(f);
         for a in 0..N {
             r.g[a] = df * self.g[a];
-            for b in 0..N {
+            for b in 0..=a {
                 r.h[a][b] = df * self.h[a][b] + d2f * self.g[a] * self.g[b];
             }
         }
+        r.mirror();
         r
     }
 
@@ -61,6 +64,17 @@ impl<const N: usize> Jet<N> {
     pub fn recip(self) -> Self {
         let x = self.v;
         self.apply(1.0 / x, -1.0 / (x * x), 2.0 / (x * x * x))
+    }
+
+    /// Copy the lower triangle of `h` onto the upper one: the products
+    /// below fill only b ≤ a (a Hessian is symmetric, and the 12-variable
+    /// contact jets spend most of their time in these N² loops).
+    fn mirror(&mut self) {
+        for a in 0..N {
+            for b in 0..a {
+                self.h[b][a] = self.h[a][b];
+            }
+        }
     }
 }
 
@@ -82,7 +96,15 @@ impl<const N: usize> Add for Jet<N> {
 impl<const N: usize> Sub for Jet<N> {
     type Output = Self;
     fn sub(self, o: Self) -> Self {
-        self + (-o)
+        let mut r = self;
+        r.v -= o.v;
+        for a in 0..N {
+            r.g[a] -= o.g[a];
+            for b in 0..N {
+                r.h[a][b] -= o.h[a][b];
+            }
+        }
+        r
     }
 }
 
@@ -99,13 +121,14 @@ impl<const N: usize> Mul for Jet<N> {
         let mut r = Self::constant(self.v * o.v);
         for a in 0..N {
             r.g[a] = self.g[a] * o.v + self.v * o.g[a];
-            for b in 0..N {
+            for b in 0..=a {
                 r.h[a][b] = self.h[a][b] * o.v
                     + self.v * o.h[a][b]
                     + self.g[a] * o.g[b]
                     + o.g[a] * self.g[b];
             }
         }
+        r.mirror();
         r
     }
 }
@@ -169,6 +192,115 @@ impl<const N: usize> Num for Jet<N> {
     }
 }
 
+/// f and ∇f over N variables: first-order forward mode, for the gradient
+/// alone (a [`Jet`] would also carry the N × N Hessian nobody reads there).
+#[derive(Clone, Copy, Debug)]
+pub struct Dual<const N: usize> {
+    pub v: f64,
+    pub g: [f64; N],
+}
+
+impl<const N: usize> Add for Dual<N> {
+    type Output = Self;
+    fn add(mut self, o: Self) -> Self {
+        self.v += o.v;
+        for a in 0..N {
+            self.g[a] += o.g[a];
+        }
+        self
+    }
+}
+
+impl<const N: usize> Sub for Dual<N> {
+    type Output = Self;
+    fn sub(mut self, o: Self) -> Self {
+        self.v -= o.v;
+        for a in 0..N {
+            self.g[a] -= o.g[a];
+        }
+        self
+    }
+}
+
+impl<const N: usize> Neg for Dual<N> {
+    type Output = Self;
+    fn neg(mut self) -> Self {
+        self.v = -self.v;
+        for a in 0..N {
+            self.g[a] = -self.g[a];
+        }
+        self
+    }
+}
+
+impl<const N: usize> Mul for Dual<N> {
+    type Output = Self;
+    fn mul(self, o: Self) -> Self {
+        let mut g = [0.0; N];
+        for a in 0..N {
+            g[a] = self.g[a] * o.v + self.v * o.g[a];
+        }
+        Dual { v: self.v * o.v, g }
+    }
+}
+
+impl<const N: usize> Num for Dual<N> {
+    fn c(v: f64) -> Self {
+        Dual { v, g: [0.0; N] }
+    }
+    fn val(&self) -> f64 {
+        self.v
+    }
+    fn recip(self) -> Self {
+        let x = self.v;
+        self.apply(1.0 / x, -1.0 / (x * x), 0.0)
+    }
+    fn apply(self, f: f64, df: f64, _d2f: f64) -> Self {
+        Dual {
+            v: f,
+            g: self.g.map(|d| df * d),
+        }
+    }
+}
+
+/// A differentiable number over N variables: [`Jet`] (with the Hessian)
+/// or [`Dual`] (gradient only), so one contact routine serves both.
+pub trait Diff<const N: usize>: Num {
+    /// Whether [`Diff::hess`] carries second derivatives.
+    const SECOND_ORDER: bool;
+    fn var(v: f64, i: usize) -> Self;
+    fn grad(&self) -> &[f64; N];
+    fn hess(&self, a: usize, b: usize) -> f64;
+}
+
+impl<const N: usize> Diff<N> for Jet<N> {
+    const SECOND_ORDER: bool = true;
+    fn var(v: f64, i: usize) -> Self {
+        Jet::var(v, i)
+    }
+    fn grad(&self) -> &[f64; N] {
+        &self.g
+    }
+    fn hess(&self, a: usize, b: usize) -> f64 {
+        self.h[a][b]
+    }
+}
+
+impl<const N: usize> Diff<N> for Dual<N> {
+    const SECOND_ORDER: bool = false;
+    fn var(v: f64, i: usize) -> Self {
+        let mut d = Dual::c(v);
+        d.g[i] = 1.0;
+        d
+    }
+    fn grad(&self) -> &[f64; N] {
+        &self.g
+    }
+    fn hess(&self, _a: usize, _b: usize) -> f64 {
+        0.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,5 +318,35 @@ mod tests {
         assert!((f.h[0][1] - 4.0).abs() < 1e-14);
         assert!((f.h[1][0] - 4.0).abs() < 1e-14);
         assert!((f.h[1][1] - 2.0 / 27.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn duals_carry_the_same_gradient_as_jets() {
+        // g(x, y) = (x − y)·x / (x y + 1) − (−y) at (1.5, −0.5): every
+        // operation of both types, compared with the Jet's (hand-checked
+        // above) arithmetic and with central differences.
+        fn g<T: Num>(x: T, y: T) -> T {
+            (x - y) * x * (x * y + T::c(1.0)).recip() - (-y)
+        }
+        let (x0, y0) = (1.5, -0.5);
+        let j = g(Jet::<2>::var(x0, 0), Jet::<2>::var(y0, 1));
+        let d = g(Dual::<2>::var(x0, 0), Dual::<2>::var(y0, 1));
+        assert_eq!(d.v, j.v);
+        let h = 1e-6;
+        let fd = [
+            (g(x0 + h, y0) - g(x0 - h, y0)) / (2.0 * h),
+            (g(x0, y0 + h) - g(x0, y0 - h)) / (2.0 * h),
+        ];
+        for a in 0..2 {
+            assert!((d.g[a] - j.g[a]).abs() <= 1e-14 * j.g[a].abs().max(1.0));
+            assert!(
+                (d.g[a] - fd[a]).abs() < 1e-7,
+                "{a}: {} vs {}",
+                d.g[a],
+                fd[a]
+            );
+        }
+        // The Jet's Hessian stays symmetric with the lower-triangle products.
+        assert_eq!(j.h[0][1], j.h[1][0]);
     }
 }

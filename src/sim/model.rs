@@ -23,7 +23,7 @@
 //! built by `lattice` (or by tests, for chains) and consumed by `newton`,
 //! `stepping` and `adjoint`.
 
-use super::jet::{Jet, Num};
+use super::jet::{Diff, Dual, Jet, Num};
 
 /// A spring between particles `i` and `j` with rest length `rest` (m).
 #[derive(Clone, Debug, PartialEq)]
@@ -710,7 +710,7 @@ impl Model {
         }
         if let Some(body) = &self.body {
             g[self.body_base()] += body.mass * self.gravity;
-            self.contact_derivatives(
+            self.contact_derivatives::<Dual<12>, Dual<6>>(
                 s,
                 HessianKind::Exact,
                 &mut |i, v| g[i] += v,
@@ -720,9 +720,10 @@ impl Model {
         self.energy(k, s)
     }
 
-    /// Contact gradient (into `grad`) and Hessian (into `hess(row, col, v)`,
-    /// every (row, col) pair, both triangles).
-    fn contact_derivatives(
+    /// Contact gradient (into `grad`) and, with second-order numbers
+    /// (`T12`/`T6` = [`Jet`]), Hessian (into `hess(row, col, v)`, every
+    /// (row, col) pair, both triangles); with [`Dual`] only the gradient.
+    fn contact_derivatives<T12: Diff<12>, T6: Diff<6>>(
         &self,
         s: &State,
         kind: HessianKind,
@@ -733,8 +734,12 @@ impl Model {
         let nb = self.body_base();
         let bdofs = [Some(nb), Some(nb + 1), Some(nb + 2)];
         let kappa = self.kappa;
+        // A tip's world position depends on the pose alone (variables
+        // 9..12 of every contact of that tip): built once per tip, not once
+        // per triangle it touches.
+        let mut tip_world: Option<(usize, [T12; 3])> = None;
         // Most candidates are out of reach: test them in plain f64 first and
-        // build the (costly) second-order jets only for active contacts.
+        // build the (costly) jets only for active contacts.
         self.for_each_contact(s, |c| match c {
             Contact::Tip { tri, tip }
                 if tip_phi(
@@ -746,35 +751,39 @@ impl Model {
             Contact::Vertex { p, bx }
                 if box_phi(&body.boxes[bx], body.local(s.b, s.x[p])).is_none() => {}
             Contact::Tip { tri, tip } => {
-                let mut pts = [[Jet::<12>::constant(0.0); 3]; 3];
+                let mut pts = [[T12::c(0.0); 3]; 3];
                 let mut map: DofMap<12> = [None; 12];
                 for (v, &p) in tri.iter().enumerate() {
                     for a in 0..3 {
-                        pts[v][a] = Jet::var(s.x[p][a], 3 * v + a);
+                        pts[v][a] = T12::var(s.x[p][a], 3 * v + a);
                         map[3 * v + a] = self.dof(p).map(|d| d + a);
                     }
                 }
-                let b = [
-                    Jet::var(s.b[0], 9),
-                    Jet::var(s.b[1], 10),
-                    Jet::var(s.b[2], 11),
-                ];
                 map[9..12].copy_from_slice(&bdofs);
-                if let Some(phi) = tip_phi(pts, body.world(b, body.tips[tip]), body.tip_radius) {
+                let w = match tip_world {
+                    Some((t, w)) if t == tip => w,
+                    _ => {
+                        let b = [
+                            T12::var(s.b[0], 9),
+                            T12::var(s.b[1], 10),
+                            T12::var(s.b[2], 11),
+                        ];
+                        let w = body.world(b, body.tips[tip]);
+                        tip_world = Some((tip, w));
+                        w
+                    }
+                };
+                if let Some(phi) = tip_phi(pts, w, body.tip_radius) {
                     scatter_penalty(kappa, &phi, &map, kind, grad, hess);
                 }
             }
             Contact::Vertex { p, bx } => {
                 let x = [
-                    Jet::<6>::var(s.x[p][0], 0),
-                    Jet::var(s.x[p][1], 1),
-                    Jet::var(s.x[p][2], 2),
+                    T6::var(s.x[p][0], 0),
+                    T6::var(s.x[p][1], 1),
+                    T6::var(s.x[p][2], 2),
                 ];
-                let b = [
-                    Jet::var(s.b[0], 3),
-                    Jet::var(s.b[1], 4),
-                    Jet::var(s.b[2], 5),
-                ];
+                let b = [T6::var(s.b[0], 3), T6::var(s.b[1], 4), T6::var(s.b[2], 5)];
                 let mut map: DofMap<6> = [None; 6];
                 for a in 0..3 {
                     map[a] = self.dof(p).map(|d| d + a);
@@ -824,7 +833,7 @@ impl Model {
         if self.body.is_some() {
             // Each off-diagonal pair arrives twice, (r, c) and (c, r):
             // the lower triangle in DoF order takes it once.
-            self.contact_derivatives(s, kind, &mut |_, _| {}, &mut |r, c, v| {
+            self.contact_derivatives::<Jet<12>, Jet<6>>(s, kind, &mut |_, _| {}, &mut |r, c, v| {
                 if r >= c {
                     vals[pattern.slot(r, c)] += v;
                 }
@@ -838,24 +847,28 @@ enum Contact {
     Vertex { p: usize, bx: usize },
 }
 
-fn scatter_penalty<const N: usize>(
+fn scatter_penalty<const N: usize, T: Diff<N>>(
     kappa: f64,
-    phi: &Jet<N>,
+    phi: &T,
     map: &DofMap<N>,
     kind: HessianKind,
     grad: &mut dyn FnMut(usize, f64),
     hess: &mut dyn FnMut(usize, usize, f64),
 ) {
+    let (v, g) = (phi.val(), phi.grad());
     for a in 0..N {
         let Some(ra) = map[a] else { continue };
-        grad(ra, kappa * phi.v * phi.g[a]);
+        grad(ra, kappa * v * g[a]);
+        if !T::SECOND_ORDER {
+            continue;
+        }
         for b in 0..N {
             let Some(rb) = map[b] else { continue };
             let curv = match kind {
-                HessianKind::Exact => phi.v * phi.h[a][b],
+                HessianKind::Exact => v * phi.hess(a, b),
                 HessianKind::Projected => 0.0,
             };
-            hess(ra, rb, kappa * (phi.g[a] * phi.g[b] + curv));
+            hess(ra, rb, kappa * (g[a] * g[b] + curv));
         }
     }
 }
