@@ -365,7 +365,10 @@ pub struct BodyResult {
     pub corner_height_grad: [[f64; 3]; 4],
     /// Total force the cloth exerts on the body through contact (N).
     pub contact_force: [f64; 3],
-    /// Its torque about the centre of mass (N·m).
+    /// Its torque about the centre of mass (N·m). Not zero at every rest:
+    /// the in-plane position and yaw are held (the tangential null modes),
+    /// so the hold's reaction about z shows up here, and on a tilted body
+    /// the pose's rotation vector mixes it into x and y.
     pub contact_torque: [f64; 3],
     /// Contact points and vertices pressing at equilibrium.
     pub active_contacts: usize,
@@ -387,6 +390,10 @@ pub struct SimResult {
     pub residual_history: Vec<f64>,
     /// Newton iterations that fell back to the projected Hessian.
     pub projected_iterations: usize,
+    /// Unstable rests (saddles, e.g. a cube tipped straight along a mirror
+    /// plane of its map) found and stepped off before the stable rest
+    /// returned; 0 for time stepping.
+    pub saddles_left: usize,
     /// Total potential Π at equilibrium (J; springs + gravity + contact).
     pub energy: f64,
     pub body: Option<BodyResult>,
@@ -522,6 +529,7 @@ fn make_result(
         residual_abs: sol.residual_abs,
         residual_history: sol.history.clone(),
         projected_iterations: sol.projected,
+        saddles_left: sol.saddles_left,
         energy: sol.energy,
         body,
         positions: sol.state.x.clone(),

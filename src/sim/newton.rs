@@ -238,6 +238,10 @@ pub struct Solution {
     pub energy: f64,
     /// Iterations that had to clamp the Hessian.
     pub projected: usize,
+    /// Unstable rests (saddles) the solve found and stepped off before the
+    /// stable one it returns (always 0 for time stepping, which never
+    /// stops on one).
+    pub saddles_left: usize,
     pub solver: SolverKind,
 }
 
@@ -517,6 +521,7 @@ fn solve_to(
         residual_abs: inf_norm(&g),
         energy: e,
         projected,
+        saddles_left: escapes,
         solver: SolverKind::Newton,
     })
 }

@@ -122,6 +122,7 @@ pub fn run(
         residual_abs: g.iter().fold(0.0f64, |a, &x| a.max(x.abs())),
         energy: e,
         projected: 0,
+        saddles_left: 0,
         solver: SolverKind::Stepping,
     })
 }

@@ -1038,7 +1038,13 @@ fn cube_on_soft_maps_comes_to_a_stable_rest() {
     // rest.
     let mut input = SimInput::new(Scenario::cube());
     input.density = Some(&gradient);
-    let b = simulate_with(&mut ws, &input).unwrap().body.unwrap();
+    let r = simulate_with(&mut ws, &input).unwrap();
+    let b = r.body.as_ref().unwrap();
     assert!((b.tilt_deg - 15.2720).abs() < 0.01, "{b:?}");
     assert!(b.tilt_toward[1].abs() > 0.05, "{b:?}");
+    // The map, the lattice, the pins and the cube's place (y = 0.5) are
+    // mirror-symmetric about the cube's row, so the start and every Newton
+    // step stay on that plane up to round-off: a rest off it can only be
+    // reached by stepping off a symmetric saddle, and result.json says so.
+    assert!(r.saddles_left >= 1, "saddles left: {}", r.saddles_left);
 }

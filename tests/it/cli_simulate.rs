@@ -29,7 +29,13 @@ fn simulate_table_writes_result_and_render() {
     assert!(tilt >= 3.0, "{tilt}");
     assert_eq!(body["corner_heights"].as_array().unwrap().len(), 4);
     assert_eq!(j["positions"].as_array().unwrap().len(), 900);
-    for key in ["residual", "iterations", "energy", "solve_time_s"] {
+    for key in [
+        "residual",
+        "iterations",
+        "saddles_left",
+        "energy",
+        "solve_time_s",
+    ] {
         assert!(j[key].is_number(), "{key} missing: {j}");
     }
     assert!(j["residual"].as_f64().unwrap() <= 1e-9);
