@@ -215,8 +215,17 @@ pub enum SolverKind {
 pub struct NewtonConfig {
     /// Stop when every |∂Π/∂q| ≤ tol × its weight scale (the largest
     /// particle weight for cloth DoFs, the body's weight M g, M g ℓ for its
-    /// rotations). Default 1e-9.
+    /// rotations). Default 1e-9. Also stops, converged, when a full step
+    /// of the exact Hessian (μ ≤ `mu_singular`) moved nothing by more than
+    /// 64 ulp of the state's largest coordinate: the root is then as
+    /// resolved as f64 positions allow and the residual left is the
+    /// round-off of its own evaluation, which grows as the particle
+    /// weights shrink with n² (≈ 2e-9 at n = 120, above the default tol).
     pub tol: f64,
+    /// Iterations per stage (default 200). The notes' runs used 100; the
+    /// coupled solve on the largest lattices needs more (uniform cloth:
+    /// table 119 and cube 126 at n = 300, 83–95 at n = 200–250), and a
+    /// cap only costs time on solves that fail anyway.
     pub max_iterations: usize,
     /// μ₀ (s⁻², default 1e4: a first pseudo-time step of 10 ms).
     pub mu0: f64,
@@ -231,7 +240,7 @@ impl Default for NewtonConfig {
     fn default() -> Self {
         NewtonConfig {
             tol: 1e-9,
-            max_iterations: 100,
+            max_iterations: 200,
             mu0: 1e4,
             mu_singular: 1e-2,
             armijo_c: 1e-4,

@@ -584,22 +584,25 @@ impl Model {
         w
     }
 
-    /// Triangles (particle indices) near world point p: those of the
-    /// lattice cells within two cells of p's rest-grid cell. Every pair of
-    /// a triangle's vertices is a spring, so contact adds no new Hessian
-    /// entries.
-    fn triangles_near(&self, p: [f64; 3], mut f: impl FnMut([usize; 3])) {
+    /// Triangles (particle indices) a tip sphere of radius `radius`
+    /// centred at world point p can reach: those of the lattice cells
+    /// within `reach` cells of p's rest-grid cell (see `contact_reach`).
+    /// Every pair of a triangle's vertices is a spring, so contact adds no
+    /// new Hessian entries.
+    fn triangles_near(&self, p: [f64; 3], reach: isize, mut f: impl FnMut([usize; 3])) {
         let Some(g) = self.grid.as_ref() else { return };
         if !(p[0].is_finite() && p[1].is_finite()) {
             return;
         }
         let n = g.n as isize;
-        let ci = (p[0] / g.h).floor().clamp(-10.0, n as f64 + 10.0) as isize;
-        let cj = (p[1] / g.h).floor().clamp(-10.0, n as f64 + 10.0) as isize;
-        // The cloth moves mostly vertically; two cells of slack cover the
-        // in-plane drift of any sane equilibrium.
-        for dj in -2..=2 {
-            for di in -2..=2 {
+        let ci = (p[0] / g.h)
+            .floor()
+            .clamp(-(reach + 1) as f64, (n + reach) as f64) as isize;
+        let cj = (p[1] / g.h)
+            .floor()
+            .clamp(-(reach + 1) as f64, (n + reach) as f64) as isize;
+        for dj in -reach..=reach {
+            for di in -reach..=reach {
                 let (i, j) = (ci + di, cj + dj);
                 if i < 0 || j < 0 || i >= n - 1 || j >= n - 1 {
                     continue;
@@ -615,6 +618,57 @@ impl Model {
                 f([v00, v10, v01]);
                 f([v10, v11, v01]);
             }
+        }
+    }
+
+    /// The tip contacts' energy at s, over the triangles within `reach`
+    /// cells of each tip (None: `contact_reach`'s window); with reach ≥ n
+    /// every triangle of the lattice (the brute force tests compare with).
+    #[cfg(test)]
+    pub(crate) fn tip_contact_energy(&self, s: &State, reach: Option<isize>) -> f64 {
+        let Some(body) = &self.body else { return 0.0 };
+        let reach = reach.unwrap_or_else(|| self.contact_reach(s, body.tip_radius));
+        let mut e = 0.0;
+        for &t in &body.tips {
+            let p = body.world(s.b, t);
+            self.triangles_near(p, reach, |tri| {
+                let pts = [s.x[tri[0]], s.x[tri[1]], s.x[tri[2]]];
+                e += tip_phi(pts, p, body.tip_radius)
+                    .map_or(0.0, |phi| 0.5 * self.kappa * phi * phi);
+            });
+        }
+        e
+    }
+
+    /// Cells around a tip's rest-grid cell that hold every triangle within
+    /// `radius` of it at state s: ⌈(radius + drift)/h⌉, drift the largest
+    /// in-plane displacement (∞-norm) of a particle from its rest-grid
+    /// place. Why that is enough: the triangle's point nearest the tip is
+    /// a convex combination of its vertices, so it lies within `drift` of
+    /// the same combination of their rest places, a point of the
+    /// triangle's rest cell; that cell is therefore within radius + drift
+    /// of the tip along each axis. Why computed, not fixed: a fixed window
+    /// of cells shrinks with the spacing, and on fine lattices (h below
+    /// the tip radius) triangles in reach fell outside it and came in and
+    /// out of the energy between two states, a jump Newton cannot
+    /// converge across (the table stalled from n = 120 on).
+    fn contact_reach(&self, s: &State, radius: f64) -> isize {
+        let Some(g) = self.grid.as_ref() else {
+            return 0;
+        };
+        let mut drift = 0.0f64;
+        for (q, x) in s.x.iter().enumerate() {
+            let (i, j) = ((q % g.n) as f64, (q / g.n) as f64);
+            drift = drift
+                .max((x[0] - i * g.h).abs())
+                .max((x[1] - j * g.h).abs());
+        }
+        // A hair of margin for the rounding of p/h and of the positions.
+        let cells = ((radius + drift) / g.h * (1.0 + 1e-9) + 1e-9).ceil();
+        if cells.is_finite() {
+            cells.clamp(1.0, g.n as f64) as isize
+        } else {
+            g.n as isize
         }
     }
 
@@ -663,9 +717,10 @@ impl Model {
     /// each cloth vertex near a box.
     fn for_each_contact(&self, s: &State, mut f: impl FnMut(Contact)) {
         let Some(body) = &self.body else { return };
+        let reach = self.contact_reach(s, body.tip_radius);
         for (tip, &t) in body.tips.iter().enumerate() {
             let p = body.world(s.b, t);
-            self.triangles_near(p, |tri| f(Contact::Tip { tri, tip }));
+            self.triangles_near(p, reach, |tri| f(Contact::Tip { tri, tip }));
         }
         for (bx, shape) in body.boxes.iter().enumerate() {
             let c = body.world(s.b, shape.center);

@@ -334,8 +334,11 @@ fn solve_to(
     // factorisation); `escapes` counts the saddles left so far.
     let mut last_modified = true;
     let mut escapes = 0;
+    // Whether the last step reached the positions' resolution (see
+    // `NewtonConfig::tol`): converged whatever the residual's round-off.
+    let mut at_floor = false;
     loop {
-        if residual <= cfg.tol {
+        if residual <= cfg.tol || at_floor {
             if !last_modified || rest == Rest::Any {
                 break;
             }
@@ -361,6 +364,7 @@ fn solve_to(
             };
             escapes += 1;
             saddle_mode = true;
+            at_floor = false;
             s = s_new;
             e = m.gradient(k, &s, &mut g);
             residual = scaled_residual(&g, &scale);
@@ -494,6 +498,9 @@ fn solve_to(
             history.push(residual);
             continue;
         };
+        at_floor = alpha == 1.0
+            && !last_modified
+            && alpha * m.step_size(&d) <= ROUNDOFF_STEP_ULPS * f64::EPSILON * coordinate_scale(&s);
         if alpha == cap {
             mu *= 0.1;
             if mu < 1e-8 {
@@ -524,6 +531,22 @@ fn solve_to(
         saddles_left: escapes,
         solver: SolverKind::Newton,
     })
+}
+
+/// A full exact-Hessian step no larger than this many ulp of the state's
+/// largest coordinate ends the solve (`NewtonConfig::tol`). Measured on the
+/// table at n = 120: the steps went 2e-7, 2e-10, 2e-15, then 1e-16 m
+/// back and forth at a residual of 1–5e-9 for 50 iterations; 64 ulp of a
+/// 1 m cloth is 1.4e-14 m.
+const ROUNDOFF_STEP_ULPS: f64 = 64.0;
+
+/// The largest absolute coordinate of a state (m; the body's height
+/// included), the scale its round-off is relative to.
+fn coordinate_scale(s: &State) -> f64 {
+    s.x.iter()
+        .flatten()
+        .chain(&s.b[..1])
+        .fold(0.0f64, |a, v| a.max(v.abs()))
 }
 
 /// Below this scaled residual an exact Hessian that is not positive

@@ -367,6 +367,119 @@ fn uniform_table_tilts_toward_its_short_legs() {
 }
 
 #[test]
+fn tip_contacts_see_every_triangle_in_reach_on_fine_lattices() {
+    // Spacing below half the tip radius (the table's 2 cm feet on n = 120,
+    // h = 8.4 mm) or near it (the cube's 1 cm spheres on n = 150,
+    // h = 6.7 mm), and the cloth drawn
+    // in-plane by up to 1.5 cells: the windowed search must find exactly
+    // the contacts a search over every triangle of the lattice finds.
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for (scenario, n) in [(Scenario::table(), 120usize), (Scenario::cube(), 150)] {
+        let cloth = ClothSpec {
+            lattice: n,
+            ..ClothSpec::default()
+        };
+        let m = lattice::build_model(&cloth, &scenario).unwrap();
+        let h = cloth.size_m / (n - 1) as f64;
+        let body = m.body.as_ref().unwrap();
+        assert!(
+            body.tip_radius > 1.15 * h,
+            "{}: the case is not fine",
+            scenario.name()
+        );
+        for trial in 0..6 {
+            let drift = 1.5 * h * trial as f64 / 5.0;
+            let x: Vec<[f64; 3]> = (0..n * n)
+                .map(|q| {
+                    let (i, j) = ((q % n) as f64, (q / n) as f64);
+                    [
+                        i * h + drift * (rng.random::<f64>() * 2.0 - 1.0),
+                        j * h + drift * (rng.random::<f64>() * 2.0 - 1.0),
+                        -0.002 * rng.random::<f64>(),
+                    ]
+                })
+                .collect();
+            // The body lowered until its tips press 2–12 mm into the cloth.
+            let lowest = body
+                .tips
+                .iter()
+                .map(|&t| body.world([0.0; 3], t)[2])
+                .fold(f64::INFINITY, f64::min);
+            let s = State {
+                x,
+                b: [
+                    body.tip_radius - lowest - 0.004 - 0.008 * rng.random::<f64>(),
+                    0.0,
+                    0.0,
+                ],
+            };
+            let windowed = m.tip_contact_energy(&s, None);
+            let every = m.tip_contact_energy(&s, Some(n as isize));
+            assert!(every > 0.0, "{} trial {trial}: no contact", scenario.name());
+            assert_eq!(windowed, every, "{} trial {trial}", scenario.name());
+        }
+    }
+}
+
+#[test]
+fn fine_lattices_come_to_rest() {
+    // The cube on n = 70 (h = 14.5 mm): its weight draws the cloth in
+    // toward it by more than a cell, so a fixed two-cell contact window
+    // around each sphere's rest-grid cell lost triangles still in reach
+    // and Newton stalled at a scaled residual of 1.8. Uniform cloth: the
+    // cube still tilts toward the middle, the contacts carry its weight,
+    // and the rest is stable (the exact Hessian there factors).
+    let mut input = SimInput::new(Scenario::cube());
+    input.cloth.lattice = 70;
+    let r = simulate(&input).unwrap_or_else(|e| panic!("{e}"));
+    let b = r.body.as_ref().unwrap();
+    assert!(b.tilt_deg >= 5.0 && b.tilt_toward[0] > 0.9, "{b:?}");
+    let mg = CubeSpec::preset().mass_kg * input.cloth.gravity;
+    assert!((b.contact_force[2] - mg).abs() < 1e-8 * mg, "{b:?}");
+    let model = lattice::build_model(&input.cloth, &input.scenario).unwrap();
+    let k = spring_stiffness(&input).unwrap();
+    let mut rhs = vec![1.0; model.ndof()];
+    newton::solve_exact_hessian(
+        &mut Workspace::new(),
+        &model,
+        &k,
+        &adjoint::state_of(&r),
+        &mut rhs,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+}
+
+#[test]
+fn a_tolerance_below_round_off_stops_at_the_positions_resolution() {
+    // tol = 1e-16 of a particle's weight is below what the residual's own
+    // round-off allows (Σ of spring forces ≫ one weight): the solve must
+    // stop converged at the f64 resolution of the positions, at the root
+    // the ordinary tolerance finds, not report a failure.
+    for scenario in [Scenario::table(), Scenario::cube()] {
+        let mut input = SimInput::new(scenario);
+        let normal = simulate(&input).unwrap();
+        input.solver.newton.tol = 1e-16;
+        let tight = simulate(&input).unwrap_or_else(|e| panic!("{}: {e}", normal.scenario));
+        assert!(
+            tight.residual > 1e-16,
+            "the floor was reached by the residual itself"
+        );
+        let dx = normal
+            .positions
+            .iter()
+            .zip(&tight.positions)
+            .flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()))
+            .fold(0.0f64, f64::max);
+        assert!(dx < 1e-10, "{}: {dx}", normal.scenario);
+        assert!(
+            tight.iterations <= normal.iterations + 3,
+            "{}",
+            normal.scenario
+        );
+    }
+}
+
+#[test]
 fn uniform_cube_near_the_edge_tilts_toward_the_middle() {
     let r = simulate(&SimInput::new(Scenario::cube())).unwrap();
     let b = r.body.unwrap();
