@@ -10,8 +10,8 @@
 //! To land on N points the cell grid (and g, unless the caller pins it) is
 //! searched: g is tried in order of distance from the thesis' 10, and for
 //! each g the column and row counts around the estimate √(N / (g²·mean p))
-//! (cells up to ~15 % off square); the first g whose best grid is within
-//! 1 % of N wins.
+//! (cells up to ~15 % off square, then, if no g got within 1 %, up to
+//! 2 : 1); the first g whose best grid is within 1 % of N wins.
 //!
 //! Because of the floor in eq. 3.2 the density response is quantised: a
 //! cell needs p ≥ 1/g² to receive any point at all.
@@ -67,15 +67,20 @@ fn total(layout: &StratifiedLayout, means: &[f64]) -> usize {
 
 /// Choose the layout whose total is nearest `n` (first g within 1 %).
 /// Returns the layout and its point count.
+///
+/// Two passes: near-square cells first (columns 0.8–1.25 × the estimate,
+/// rows within ~15 % of square), and only when no g lands within 1 % of
+/// `n` there, cells up to 2 : 1 either way (columns and rows 0.5–2 × the
+/// estimate), bounded by a work budget so that a large `n` cannot make it
+/// slow. Why the second pass: the totals are sums of squares s², so small
+/// counts (where 1 % means exact) and some larger ones (300 on a ramp, 233
+/// on the circles) had no near-square layout within 1 % and were refused.
 pub fn choose_layout(
     grid: &Grid,
     n: usize,
     subgrid: Option<u32>,
     inflation: u32,
 ) -> (StratifiedLayout, usize) {
-    const MAX_CELLS_PER_SIDE: usize = 2048;
-    let mean = (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12);
-    let aspect = grid.width_mm / grid.height_mm;
     let gs: Vec<u32> = match subgrid {
         Some(g) => vec![g],
         None => {
@@ -90,46 +95,103 @@ pub fn choose_layout(
         }
     };
     let tol = n as f64 / 100.0;
-    let mut best: Option<(f64, StratifiedLayout, usize)> = None;
-    for g in gs {
-        let per_cell = (inflation as f64 * g as f64).powi(2) * mean;
-        let cells = n as f64 / per_cell;
-        let cx_est = (cells * aspect).sqrt();
-        let lo = ((cx_est * 0.8).floor() as usize).max(1);
-        let hi = ((cx_est * 1.25).ceil() as usize + 1).clamp(lo, MAX_CELLS_PER_SIDE);
-        let mut best_g: Option<(f64, StratifiedLayout, usize)> = None;
-        for columns in lo..=hi {
-            // Cells may be up to ~15 % off square: many more totals to
-            // choose from than square cells alone.
-            let r_est = columns as f64 / aspect;
-            let r_lo = ((r_est * 0.87).floor() as usize).max(1);
-            let r_hi = ((r_est * 1.15).ceil() as usize).clamp(r_lo, MAX_CELLS_PER_SIDE);
-            for rows in r_lo..=r_hi {
-                let layout = StratifiedLayout {
-                    columns,
-                    rows,
-                    subgrid: g,
-                    inflation,
-                };
-                let t = total(&layout, &cell_means(grid, columns, rows));
-                let err = (t as f64 - n as f64).abs();
-                if best_g.as_ref().is_none_or(|b| err < b.0) {
-                    best_g = Some((err, layout, t));
-                }
-            }
-        }
-        if let Some(b) = best_g {
+    let mut best: Option<Candidate> = None;
+    // The first pass is unbounded (it always yields a layout); the second
+    // only runs when the first missed and stops at its budget.
+    for (shape, mut budget) in [
+        (Shapes::NEAR_SQUARE, usize::MAX),
+        (Shapes::WIDE, Shapes::WIDE_BUDGET),
+    ] {
+        for &g in &gs {
+            let Some(b) = best_for_subgrid(grid, n, g, inflation, shape, &mut budget) else {
+                continue;
+            };
             let within = b.0 <= tol;
             if best.as_ref().is_none_or(|o| b.0 < o.0) {
                 best = Some(b);
             }
             if within {
-                break;
+                let (_, layout, t) = best.expect("set above");
+                return (layout, t);
             }
         }
     }
     let (_, layout, t) = best.expect("at least one subgrid is tried");
     (layout, t)
+}
+
+/// |total − n|, the layout, its total.
+type Candidate = (f64, StratifiedLayout, usize);
+
+/// The ranges of cell grids one pass of `choose_layout` tries, as factors
+/// of the estimated column count and of the square row count.
+#[derive(Clone, Copy)]
+struct Shapes {
+    columns: (f64, f64),
+    rows: (f64, f64),
+}
+
+impl Shapes {
+    const NEAR_SQUARE: Shapes = Shapes {
+        columns: (0.8, 1.25),
+        rows: (0.87, 1.15),
+    };
+    const WIDE: Shapes = Shapes {
+        columns: (0.5, 2.0),
+        rows: (0.5, 2.0),
+    };
+    /// Cell means the wide pass computes at most (≈ 0.1 s).
+    const WIDE_BUDGET: usize = 50_000_000;
+}
+
+/// The layout of sub-grid g nearest `n` among `shape`'s cell grids, or None
+/// when g's grids would overrun what is left of `budget`.
+fn best_for_subgrid(
+    grid: &Grid,
+    n: usize,
+    g: u32,
+    inflation: u32,
+    shape: Shapes,
+    budget: &mut usize,
+) -> Option<Candidate> {
+    const MAX_CELLS_PER_SIDE: usize = 2048;
+    let mean = (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12);
+    let aspect = grid.width_mm / grid.height_mm;
+    let per_cell = (inflation as f64 * g as f64).powi(2) * mean;
+    let cells = n as f64 / per_cell;
+    let cx_est = (cells * aspect).sqrt();
+    let lo = ((cx_est * shape.columns.0).floor() as usize).max(1);
+    let hi = ((cx_est * shape.columns.1).ceil() as usize + 1).clamp(lo, MAX_CELLS_PER_SIDE);
+    let rows_of = |columns: usize| {
+        let r_est = columns as f64 / aspect;
+        let r_lo = ((r_est * shape.rows.0).floor() as usize).max(1);
+        let r_hi = ((r_est * shape.rows.1).ceil() as usize).clamp(r_lo, MAX_CELLS_PER_SIDE);
+        r_lo..=r_hi
+    };
+    let work: usize = (lo..=hi)
+        .map(|c| rows_of(c).map(|r| c * r).sum::<usize>())
+        .sum();
+    if work > *budget {
+        return None;
+    }
+    *budget -= work;
+    let mut best: Option<Candidate> = None;
+    for columns in lo..=hi {
+        for rows in rows_of(columns) {
+            let layout = StratifiedLayout {
+                columns,
+                rows,
+                subgrid: g,
+                inflation,
+            };
+            let t = total(&layout, &cell_means(grid, columns, rows));
+            let err = (t as f64 - n as f64).abs();
+            if best.as_ref().is_none_or(|b| err < b.0) {
+                best = Some((err, layout, t));
+            }
+        }
+    }
+    best
 }
 
 /// Draw the jittered points of `layout`.

@@ -225,6 +225,75 @@ fn stratified_points_are_jittered_one_per_stratum() {
 }
 
 #[test]
+fn stratified_lands_within_one_percent_where_square_cells_cannot() {
+    // Counts whose nearest near-square layout was more than 1 % off (each
+    // once refused): the returned sample has N ± 1 % points strictly
+    // inside, and every cell of the layout it reports holds s² of them,
+    // s = k·⌊g√p⌋ with p the cell's mean density computed here from the
+    // pixels (eq. 3.1–3.3).
+    let ramp = |fab| {
+        let v = (0..80 * 50)
+            .map(|k| 1.0 - ((k % 80) * 3 % 256) as f64 / 255.0)
+            .collect();
+        DensityMap::from_values(80, 50, v, fab).unwrap()
+    };
+    let square = FabricSize::default();
+    let wide = FabricSize::new(150.0, 60.0).unwrap();
+    let cases = [
+        (ramp(square), 300),
+        (ramp(square), 21),
+        (ramp(square), 55),
+        (ramp(wide), 21),
+        (example("circles", 128, square), 55),
+        (example("circles", 128, square), 21),
+        (example("circles", 128, wide), 233),
+        (example("gradient", 128, square), 55),
+    ];
+    for (map, n) in &cases {
+        let o = run(map, &cfg(SamplingMethod::Stratified, *n));
+        let got = o.points.len();
+        assert!(
+            (got as f64 - *n as f64).abs() <= 0.01 * *n as f64,
+            "n = {n}: got {got}"
+        );
+        let fab = map.fabric();
+        assert!(o.points.iter().all(|p| fab.contains_strictly(p[0], p[1])));
+        let l = o.stratified.expect("the layout is reported");
+        let (cw, ch) = (
+            fab.width_mm / l.columns as f64,
+            fab.height_mm / l.rows as f64,
+        );
+        let (w, h) = (map.width() as usize, map.height() as usize);
+        let (pw, ph) = (fab.width_mm / w as f64, fab.height_mm / h as f64);
+        let mut counts = vec![0usize; l.columns * l.rows];
+        for p in &o.points {
+            let (i, j) = ((p[0] / cw) as usize, (p[1] / ch) as usize);
+            counts[j.min(l.rows - 1) * l.columns + i.min(l.columns - 1)] += 1;
+        }
+        for (c, &count) in counts.iter().enumerate() {
+            let (x0, y0) = ((c % l.columns) as f64 * cw, (c / l.columns) as f64 * ch);
+            // The cell's mean ρ: every pixel weighted by its overlap area.
+            let mut mass = 0.0;
+            for py in 0..h {
+                let oy = ((y0 + ch).min((py + 1) as f64 * ph) - y0.max(py as f64 * ph)).max(0.0);
+                if oy == 0.0 {
+                    continue;
+                }
+                for px in 0..w {
+                    let ox =
+                        ((x0 + cw).min((px + 1) as f64 * pw) - x0.max(px as f64 * pw)).max(0.0);
+                    mass += ox * oy * map.values()[py * w + px];
+                }
+            }
+            let p = mass / (cw * ch);
+            let gs = l.subgrid as f64 * p.sqrt();
+            let s = l.inflation as usize * (gs + 1e-9 * (1.0 + gs)).floor() as usize;
+            assert_eq!(count, s * s, "n = {n}, cell {c}: p = {p}, layout {l:?}");
+        }
+    }
+}
+
+#[test]
 fn dithered_dot_fraction_matches_mean_density() {
     for name in ["gradient", "circles", "flat"] {
         let map = example(name, 120, FabricSize::default());
