@@ -112,6 +112,7 @@ pub fn run(a: SampleArgs) -> CliResult {
         let arg = match &e {
             SampleError::Points { .. }
             | SampleError::DitherLattice { .. }
+            | SampleError::DitherCount { .. }
             | SampleError::StratifiedCount { .. } => "--points",
             SampleError::EmptyDensity => "--density",
             SampleError::Config { field, .. } => match *field {

@@ -7,6 +7,10 @@
 //! a point at its pixel's centre. Error diffusion keeps the sum up to what
 //! leaves the image at the right and bottom edges, so the count lands within
 //! a few dots of N; a few secant steps on the scale then pull it closer.
+//! When that is still more than 1 % off (small N, or a map dark enough to
+//! dot every pixel of the lattice), larger lattices and neighbouring column
+//! counts are tried; a count no lattice reaches is an error, not a
+//! silently different N.
 //!
 //! **Aliasing, documented rather than hidden**: points sit on a regular
 //! lattice of pixel centres, so neighbours are at multiples of the pixel
@@ -112,6 +116,75 @@ pub fn dither(
     let aspect = grid.width_mm / grid.height_mm;
     let cols = ((pixels * aspect).sqrt().round() as usize).max(1);
     let rows = ((pixels / cols as f64).round() as usize).max(1);
+    let tol = n as f64 / 100.0;
+    let mut best = fit_scale(grid, cols, rows, n, serpentine);
+    // Other lattices when this one misses N by more than 1 %: a saturated
+    // map has at most cols·rows dots (13 wanted of a black map, 12 pixels),
+    // and a few dots of error diffusion are more than 1 % of a small N.
+    // More pixels raise the ceiling; neighbouring column counts change
+    // where the diffusion's error leaves the image.
+    'search: for factor in [1.0, 1.1, 1.25, 1.5, 2.0, 3.0] {
+        for dc in [0isize, 1, -1, 2, -2] {
+            if best.miss(n) as f64 <= tol {
+                break 'search;
+            }
+            let p = pixels * factor;
+            let c = ((p * aspect).sqrt().round() as isize + dc).max(1) as usize;
+            let r = ((p / c as f64).ceil() as usize).max(1);
+            if (c, r) == (best.columns, best.rows) || c * r > MAX_DITHER_PIXELS {
+                continue;
+            }
+            let other = fit_scale(grid, c, r, n, serpentine);
+            if other.miss(n) < best.miss(n) {
+                best = other;
+            }
+        }
+    }
+    let Fit {
+        columns: cols,
+        rows,
+        scale,
+        base,
+        ..
+    } = best;
+    let (pw, ph) = (grid.width_mm / cols as f64, grid.height_mm / rows as f64);
+    let mut pts = Vec::with_capacity(n + n / 50 + 4);
+    diffuse(
+        cols,
+        rows,
+        serpentine,
+        |i, j| (base[j * cols + i] * scale).min(1.0),
+        |i, j| pts.push([(i as f64 + 0.5) * pw, (j as f64 + 0.5) * ph]),
+    );
+    Ok((
+        pts,
+        DitherLayout {
+            columns: cols,
+            rows,
+            scale,
+        },
+    ))
+}
+
+/// A lattice, its resampled density and the scale whose dot count came
+/// nearest N.
+struct Fit {
+    columns: usize,
+    rows: usize,
+    scale: f64,
+    count: usize,
+    base: Vec<f64>,
+}
+
+impl Fit {
+    fn miss(&self, n: usize) -> usize {
+        self.count.abs_diff(n)
+    }
+}
+
+/// Box-resample `grid` onto cols × rows and find the scale of the density
+/// whose Floyd–Steinberg dot count is nearest `n`.
+fn fit_scale(grid: &Grid, cols: usize, rows: usize, n: usize, serpentine: bool) -> Fit {
     let (pw, ph) = (grid.width_mm / cols as f64, grid.height_mm / rows as f64);
     let base: Vec<f64> = (0..rows * cols)
         .map(|k| {
@@ -144,37 +217,29 @@ pub fn dither(
             |_, _| {},
         )
     };
-    // Secant-like correction on the dot count (the edges lose a little).
+    // Secant-like correction on the dot count (the edges lose a little):
+    // the bisected scale and up to seven corrections of it.
     let mut scale = hi;
-    let mut best = (count_at(scale).abs_diff(n), scale);
+    let mut best: Option<(usize, f64, usize)> = None;
     for _ in 0..8 {
         let c = count_at(scale);
         let d = c.abs_diff(n);
-        if d < best.0 {
-            best = (d, scale);
+        if best.is_none_or(|b| d < b.0) {
+            best = Some((d, scale, c));
         }
         if d == 0 || c == 0 {
             break;
         }
         scale *= n as f64 / c as f64;
     }
-    let scale = best.1;
-    let mut pts = Vec::with_capacity(n + n / 50 + 4);
-    diffuse(
-        cols,
+    let (_, scale, count) = best.expect("one count at least");
+    Fit {
+        columns: cols,
         rows,
-        serpentine,
-        |i, j| (base[j * cols + i] * scale).min(1.0),
-        |i, j| pts.push([(i as f64 + 0.5) * pw, (j as f64 + 0.5) * ph]),
-    );
-    Ok((
-        pts,
-        DitherLayout {
-            columns: cols,
-            rows,
-            scale,
-        },
-    ))
+        scale,
+        count,
+        base,
+    }
 }
 
 #[cfg(test)]

@@ -194,6 +194,10 @@ pub enum SampleError {
         max: usize,
     },
     #[error(
+        "points: dithering cannot produce {requested} points within 1 % on this map; the nearest lattice gives {nearest} (stratified or cvt land on any count)"
+    )]
+    DitherCount { requested: usize, nearest: usize },
+    #[error(
         "points: stratified sampling (inflation {inflation}) cannot produce {requested} points within 1 %; the nearest layout gives {nearest}"
     )]
     StratifiedCount {
@@ -312,6 +316,12 @@ pub fn sample(
                     max: dither::MAX_DITHER_PIXELS,
                 }
             })?;
+            if (pts.len() as f64 - n as f64).abs() > n as f64 / 100.0 {
+                return Err(SampleError::DitherCount {
+                    requested: n,
+                    nearest: pts.len(),
+                });
+            }
             out.points = pts;
             out.dither = Some(layout);
         }

@@ -294,6 +294,52 @@ fn stratified_lands_within_one_percent_where_square_cells_cannot() {
 }
 
 #[test]
+fn dither_lands_on_small_counts_and_saturated_maps() {
+    // A black map dots every pixel, so the near-square lattice alone caps
+    // the count at its pixel count (13 wanted, 12 pixels); small counts
+    // need the exact number (1 % of N < 1). Each result: N ± 1 % points,
+    // on distinct pixel centres of the lattice it reports.
+    let black = |fab| DensityMap::uniform(1.0, fab).unwrap();
+    let square = FabricSize::default();
+    let wide = FabricSize::new(150.0, 60.0).unwrap();
+    let cases = [
+        (black(square), 13),
+        (black(square), 21),
+        (black(wide), 5),
+        (black(wide), 13),
+        (black(wide), 55),
+        (black(wide), 100),
+        (example("circles", 128, square), 21),
+    ];
+    for (map, n) in &cases {
+        let o = run(map, &cfg(SamplingMethod::Dither, *n));
+        let got = o.points.len();
+        assert!(
+            (got as f64 - *n as f64).abs() <= 0.01 * *n as f64,
+            "n = {n}: got {got}"
+        );
+        let l = o.dither.expect("the lattice is reported");
+        let fab = map.fabric();
+        let (pw, ph) = (
+            fab.width_mm / l.columns as f64,
+            fab.height_mm / l.rows as f64,
+        );
+        let mut seen = std::collections::HashSet::new();
+        for p in &o.points {
+            let (u, v) = (p[0] / pw - 0.5, p[1] / ph - 0.5);
+            assert!(
+                (u - u.round()).abs() < 1e-9 && (v - v.round()).abs() < 1e-9,
+                "{p:?}"
+            );
+            assert!(
+                seen.insert((u.round() as i64, v.round() as i64)),
+                "{p:?} twice"
+            );
+        }
+    }
+}
+
+#[test]
 fn dithered_dot_fraction_matches_mean_density() {
     for name in ["gradient", "circles", "flat"] {
         let map = example(name, 120, FabricSize::default());
