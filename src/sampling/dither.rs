@@ -116,7 +116,6 @@ pub fn dither(
     let aspect = grid.width_mm / grid.height_mm;
     let cols = ((pixels * aspect).sqrt().round() as usize).max(1);
     let rows = ((pixels / cols as f64).round() as usize).max(1);
-    let tol = n as f64 / 100.0;
     let mut best = fit_scale(grid, cols, rows, n, serpentine);
     // Other lattices when this one misses N by more than 1 %: a saturated
     // map has at most cols·rows dots (13 wanted of a black map, 12 pixels),
@@ -125,7 +124,7 @@ pub fn dither(
     // where the diffusion's error leaves the image.
     'search: for factor in [1.0, 1.1, 1.25, 1.5, 2.0, 3.0] {
         for dc in [0isize, 1, -1, 2, -2] {
-            if best.miss(n) as f64 <= tol {
+            if super::count_is_close(best.count, n) {
                 break 'search;
             }
             let p = pixels * factor;

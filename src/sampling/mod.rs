@@ -211,6 +211,11 @@ pub enum SampleError {
     Geometry(String),
 }
 
+/// The samplers' count contract: `got` is N ± 1 % (exactly N below 100).
+pub(crate) fn count_is_close(got: usize, n: usize) -> bool {
+    got.abs_diff(n) as f64 <= n as f64 / 100.0
+}
+
 fn check_config(cfg: &SampleConfig) -> Result<(), SampleError> {
     let bad = |field: &'static str, value: String, allowed: String| {
         Err(SampleError::Config {
@@ -316,7 +321,7 @@ pub fn sample(
                     max: dither::MAX_DITHER_PIXELS,
                 }
             })?;
-            if (pts.len() as f64 - n as f64).abs() > n as f64 / 100.0 {
+            if !count_is_close(pts.len(), n) {
                 return Err(SampleError::DitherCount {
                     requested: n,
                     nearest: pts.len(),
@@ -327,7 +332,7 @@ pub fn sample(
         }
         SamplingMethod::Stratified => {
             let (layout, count) = stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation);
-            if (count as f64 - n as f64).abs() > n as f64 / 100.0 {
+            if !count_is_close(count, n) {
                 return Err(SampleError::StratifiedCount {
                     requested: n,
                     nearest: count,

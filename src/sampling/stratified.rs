@@ -94,7 +94,6 @@ pub fn choose_layout(
             v
         }
     };
-    let tol = n as f64 / 100.0;
     let mut best: Option<Candidate> = None;
     // The first pass is unbounded (it always yields a layout); the second
     // only runs when the first missed and stops at its budget.
@@ -106,7 +105,7 @@ pub fn choose_layout(
             let Some(b) = best_for_subgrid(grid, n, g, inflation, shape, &mut budget) else {
                 continue;
             };
-            let within = b.0 <= tol;
+            let within = super::count_is_close(b.2, n);
             if best.as_ref().is_none_or(|o| b.0 < o.0) {
                 best = Some(b);
             }

@@ -29,6 +29,14 @@ fn cfg(method: SamplingMethod, points: usize) -> SampleConfig {
     }
 }
 
+/// The requirement's count contract, written out here: N ± 1 %.
+fn assert_within_one_percent(got: usize, n: usize) {
+    assert!(
+        (got as f64 - n as f64).abs() <= 0.01 * n as f64,
+        "n = {n}: got {got}"
+    );
+}
+
 /// Per-cell point counts and per-cell ρ-integrals (from the pixels, each
 /// pixel's mass split by area) on a c × c grid.
 fn counts_and_masses(map: &DensityMap, pts: &[[f64; 2]], c: usize) -> (Vec<f64>, Vec<f64>) {
@@ -251,11 +259,7 @@ fn stratified_lands_within_one_percent_where_square_cells_cannot() {
     ];
     for (map, n) in &cases {
         let o = run(map, &cfg(SamplingMethod::Stratified, *n));
-        let got = o.points.len();
-        assert!(
-            (got as f64 - *n as f64).abs() <= 0.01 * *n as f64,
-            "n = {n}: got {got}"
-        );
+        assert_within_one_percent(o.points.len(), *n);
         let fab = map.fabric();
         assert!(o.points.iter().all(|p| fab.contains_strictly(p[0], p[1])));
         let l = o.stratified.expect("the layout is reported");
@@ -313,11 +317,7 @@ fn dither_lands_on_small_counts_and_saturated_maps() {
     ];
     for (map, n) in &cases {
         let o = run(map, &cfg(SamplingMethod::Dither, *n));
-        let got = o.points.len();
-        assert!(
-            (got as f64 - *n as f64).abs() <= 0.01 * *n as f64,
-            "n = {n}: got {got}"
-        );
+        assert_within_one_percent(o.points.len(), *n);
         let l = o.dither.expect("the lattice is reported");
         let fab = map.fabric();
         let (pw, ph) = (

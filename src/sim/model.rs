@@ -629,15 +629,19 @@ impl Model {
         let Some(body) = &self.body else { return 0.0 };
         let reach = reach.unwrap_or_else(|| self.contact_reach(s, body.tip_radius));
         let mut e = 0.0;
-        for &t in &body.tips {
-            let p = body.world(s.b, t);
-            self.triangles_near(p, reach, |tri| {
-                let pts = [s.x[tri[0]], s.x[tri[1]], s.x[tri[2]]];
-                e += tip_phi(pts, p, body.tip_radius)
-                    .map_or(0.0, |phi| 0.5 * self.kappa * phi * phi);
-            });
-        }
+        self.for_each_tip_contact(s, reach, |c| {
+            if let Contact::Tip { tri, tip } = c {
+                e += self.tip_energy(body, s, tri, tip);
+            }
+        });
         e
+    }
+
+    /// κ/2·min(φ, 0)² of tip `tip` against triangle `tri`.
+    fn tip_energy(&self, body: &Body, s: &State, tri: [usize; 3], tip: usize) -> f64 {
+        let pts = [s.x[tri[0]], s.x[tri[1]], s.x[tri[2]]];
+        let p = body.world(s.b, body.tips[tip]);
+        tip_phi(pts, p, body.tip_radius).map_or(0.0, |phi| 0.5 * self.kappa * phi * phi)
     }
 
     /// Cells around a tip's rest-grid cell that hold every triangle within
@@ -696,12 +700,7 @@ impl Model {
             e += body.mass * self.gravity * s.b[0];
             self.for_each_contact(s, |c| {
                 e += match c {
-                    Contact::Tip { tri, tip } => {
-                        let pts = [s.x[tri[0]], s.x[tri[1]], s.x[tri[2]]];
-                        let p = body.world(s.b, body.tips[tip]);
-                        tip_phi(pts, p, body.tip_radius)
-                            .map_or(0.0, |phi| 0.5 * self.kappa * phi * phi)
-                    }
+                    Contact::Tip { tri, tip } => self.tip_energy(body, s, tri, tip),
                     Contact::Vertex { p, bx } => {
                         let loc = body.local(s.b, s.x[p]);
                         box_phi(&body.boxes[bx], loc)
@@ -717,11 +716,7 @@ impl Model {
     /// each cloth vertex near a box.
     fn for_each_contact(&self, s: &State, mut f: impl FnMut(Contact)) {
         let Some(body) = &self.body else { return };
-        let reach = self.contact_reach(s, body.tip_radius);
-        for (tip, &t) in body.tips.iter().enumerate() {
-            let p = body.world(s.b, t);
-            self.triangles_near(p, reach, |tri| f(Contact::Tip { tri, tip }));
-        }
+        self.for_each_tip_contact(s, self.contact_reach(s, body.tip_radius), &mut f);
         for (bx, shape) in body.boxes.iter().enumerate() {
             let c = body.world(s.b, shape.center);
             let r2 = dot(shape.half, shape.half) * 1.0001;
@@ -731,6 +726,15 @@ impl Model {
                     f(Contact::Vertex { p, bx });
                 }
             }
+        }
+    }
+
+    /// Each tip with every triangle within `reach` cells of it.
+    fn for_each_tip_contact(&self, s: &State, reach: isize, mut f: impl FnMut(Contact)) {
+        let Some(body) = &self.body else { return };
+        for (tip, &t) in body.tips.iter().enumerate() {
+            let p = body.world(s.b, t);
+            self.triangles_near(p, reach, |tri| f(Contact::Tip { tri, tip }));
         }
     }
 

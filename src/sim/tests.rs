@@ -436,17 +436,17 @@ fn fine_lattices_come_to_rest() {
     assert!(b.tilt_deg >= 5.0 && b.tilt_toward[0] > 0.9, "{b:?}");
     let mg = CubeSpec::preset().mass_kg * input.cloth.gravity;
     assert!((b.contact_force[2] - mg).abs() < 1e-8 * mg, "{b:?}");
+    assert_stable_rest(&mut Workspace::new(), &input, &r, "cube n = 70");
+}
+
+/// Stable: the exact Hessian at the rest `r` of `input` is positive
+/// definite (it factors).
+fn assert_stable_rest(ws: &mut Workspace, input: &SimInput, r: &SimResult, what: &str) {
     let model = lattice::build_model(&input.cloth, &input.scenario).unwrap();
-    let k = spring_stiffness(&input).unwrap();
+    let k = spring_stiffness(input).unwrap();
     let mut rhs = vec![1.0; model.ndof()];
-    newton::solve_exact_hessian(
-        &mut Workspace::new(),
-        &model,
-        &k,
-        &adjoint::state_of(&r),
-        &mut rhs,
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    newton::solve_exact_hessian(ws, &model, &k, &adjoint::state_of(r), &mut rhs)
+        .unwrap_or_else(|e| panic!("{what}: {e}"));
 }
 
 #[test]
@@ -1137,12 +1137,7 @@ fn cube_on_soft_maps_comes_to_a_stable_rest() {
         // pose's rotation DoFs mix it into x and y.)
         let mg = CubeSpec::preset().mass_kg * input.cloth.gravity;
         assert!((b.contact_force[2] - mg).abs() < 1e-8 * mg, "{what}");
-        // Stable: the exact Hessian at the rest is positive definite.
-        let model = lattice::build_model(&input.cloth, &input.scenario).unwrap();
-        let k = spring_stiffness(&input).unwrap();
-        let mut rhs = vec![1.0; model.ndof()];
-        newton::solve_exact_hessian(&mut ws, &model, &k, &adjoint::state_of(&r), &mut rhs)
-            .unwrap_or_else(|e| panic!("{what}: {e}"));
+        assert_stable_rest(&mut ws, &input, &r, &what);
     }
     // The physical path to rest, the time-stepping reference
     // (`simulate --scenario cube --density gradient.png --solver
