@@ -12,6 +12,7 @@ pub mod analysis;
 pub mod api;
 pub mod design;
 pub mod export;
+pub mod fields;
 pub mod jobs;
 pub mod maps;
 pub mod needle;

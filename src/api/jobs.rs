@@ -548,12 +548,29 @@ pub async fn list(
             JobError::invalid("limit", format!("{limit} is outside 1..={MAX_PAGE}")).into(),
         );
     }
+    // The cursor is a job id (`next` of the previous page); ids compare in
+    // their stored simple form, so a hyphenated one is normalised and
+    // anything else refused rather than answered with an arbitrary page.
+    let before = match q.after.as_deref() {
+        None => None,
+        Some(a) => Some(
+            uuid::Uuid::try_parse(a)
+                .map_err(|_| {
+                    JobError::invalid(
+                        "after",
+                        format!("`{a}` is not a job id; pass the `next` of the previous page"),
+                    )
+                })?
+                .simple()
+                .to_string(),
+        ),
+    };
     let jobs = s
         .jobs
         .list(&ListFilter {
             status,
             kind,
-            before: q.after,
+            before,
             limit: limit + 1,
         })
         .await?;

@@ -315,27 +315,13 @@ struct Submission {
 }
 
 /// Join a prefix and a serde path (`.` is the root).
-fn join_path(prefix: &str, path: &str) -> String {
-    match (prefix.is_empty(), path == ".") {
-        (_, true) => prefix.to_string(),
-        (true, false) => path.to_string(),
-        (false, false) => format!("{prefix}.{path}"),
-    }
-}
-
 /// A serde error as a problem naming the field path: broken JSON is 400,
 /// a value of the wrong type, out of range or unknown is 422.
 fn json_error(e: serde_path_to_error::Error<serde_json::Error>, prefix: &str) -> ApiError {
-    let mut field = join_path(prefix, &e.path().to_string());
-    let inner = e.into_inner();
+    let e = crate::fields::FieldError::of(e);
+    let field = e.field(prefix);
+    let inner = e.error;
     let msg = inner.to_string();
-    // The path of an unknown field may stop at its parent.
-    if let Some(rest) = msg.strip_prefix("unknown field `")
-        && let Some(name) = rest.split('`').next()
-        && field.rsplit('.').next() != Some(name)
-    {
-        field = join_path(&field, name);
-    }
     let shown = if field.is_empty() {
         "body"
     } else {

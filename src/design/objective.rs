@@ -436,12 +436,18 @@ impl DesignScenario {
         let mut parsed = Vec::with_capacity(terms.len());
         for (i, t) in terms.iter().enumerate() {
             parsed.push(
-                serde_json::from_value::<Term>(t.clone())
-                    .map_err(|e| err(format!("terms[{i}]"), e))?,
+                crate::fields::from_value::<Term>(t.clone())
+                    .map_err(|e| err(e.field(&format!("terms[{i}]")), e))?,
             );
         }
         obj.insert("terms".into(), serde_json::Value::Array(Vec::new()));
-        let mut s: DesignScenario = serde_json::from_value(v).map_err(|e| err("scenario", e))?;
+        let mut s: DesignScenario = crate::fields::from_value(v).map_err(|e| {
+            let field = match e.path.as_str() {
+                "" => "scenario".to_string(),
+                p => p.to_string(),
+            };
+            err(field, e)
+        })?;
         s.terms = parsed;
         s.validate()?;
         Ok(s)
@@ -1363,12 +1369,12 @@ mod tests {
             DesignScenario::from_value(v).unwrap_err()
         };
         let e = with(&|v| v["terms"][1] = serde_json::json!({"term": "wobble", "weight": 1}));
-        assert_eq!(e.field, "terms[1]");
+        assert_eq!(e.field, "terms[1].term");
         assert!(e.message.contains("wobble"), "{e}");
         let e = with(&|v| v["terms"][0]["weight"] = serde_json::json!(-1.0));
         assert_eq!(e.field, "terms[0].weight");
         let e = with(&|v| v["terms"][0]["colour"] = serde_json::json!(1));
-        assert_eq!(e.field, "terms[0]");
+        assert_eq!(e.field, "terms[0].colour");
         assert!(e.message.contains("colour"), "{e}");
         for k in [0, 50] {
             let e = with(&|v| v["k"] = serde_json::json!(k));

@@ -31,6 +31,18 @@ pub fn available() -> Vec<Arc<dyn JobRunner>> {
     ]
 }
 
+/// A request body as `T`; a failure names the field to change
+/// (`params.points`, `generations`, `alpha_beta[0]`).
+fn request<T: serde::de::DeserializeOwned>(body: serde_json::Value) -> Result<T, JobError> {
+    crate::fields::from_value(body).map_err(|e| {
+        let field = match e.path.as_str() {
+            "" => "body".to_string(),
+            p => p.to_string(),
+        };
+        JobError::invalid(field, e)
+    })
+}
+
 /// Largest side of a rendered example map.
 const MAX_EXAMPLE_PX: u32 = 2048;
 
@@ -95,8 +107,7 @@ impl JobRunner for PlanJob {
     }
 
     fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
-        let req: PlanRequest = serde_json::from_value(input.params)
-            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        let req: PlanRequest = request(input.params)?;
         if req.example_size == 0 || req.example_size > MAX_EXAMPLE_PX {
             return Err(JobError::invalid(
                 "example_size",
@@ -231,8 +242,7 @@ impl JobRunner for OptimizeJob {
 
     fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
         use crate::design::{DesignScenario, OptimizeConfig, OptimizeError};
-        let req: OptimizeRequest = serde_json::from_value(input.params)
-            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        let req: OptimizeRequest = request(input.params)?;
         if !input.files.is_empty() {
             return Err(JobError::invalid(
                 "files",
@@ -240,7 +250,11 @@ impl JobRunner for OptimizeJob {
             ));
         }
         let obj_err = |e: crate::design::ObjectiveError| {
-            JobError::invalid(format!("scenario.{}", e.field), e.message)
+            let field = match e.field.as_str() {
+                "scenario" => e.field,
+                f => format!("scenario.{f}"),
+            };
+            JobError::invalid(field, e.message)
         };
         let spec = match (&req.scenario, &req.objective) {
             (Some(v), None) => v.clone(),
@@ -310,7 +324,13 @@ impl JobRunner for OptimizeJob {
             ..OptimizeConfig::default()
         };
         config.validate().map_err(|e| match e {
-            OptimizeError::Generations { .. } => JobError::invalid("generations", e),
+            OptimizeError::Generations { value } => JobError::invalid(
+                "generations",
+                format!(
+                    "{value} is outside 1..={}",
+                    crate::design::optimize::MAX_GENERATIONS
+                ),
+            ),
             other => JobError::invalid("params", other),
         })?;
         // Builds the map space: every remaining error surfaces now.
@@ -473,8 +493,7 @@ impl JobRunner for CalibrateJob {
     }
 
     fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
-        let req: CalibrateRequest = serde_json::from_value(input.params)
-            .map_err(|e| JobError::invalid("params", e.to_string()))?;
+        let req: CalibrateRequest = request(input.params)?;
         if !input.files.is_empty() {
             return Err(JobError::invalid(
                 "files",
@@ -502,18 +521,26 @@ impl JobRunner for CalibrateJob {
                 format!("{w} is outside [0, 1]"),
             ));
         }
-        for &(alpha, beta) in &req.alpha_beta {
+        for (i, &(alpha, beta)) in req.alpha_beta.iter().enumerate() {
             PlanParams {
                 alpha,
                 beta,
                 ..PlanParams::default()
             }
             .validate()
-            .map_err(|e| match e {
-                PlanError::Invalid { field, message } => {
-                    JobError::invalid(format!("alpha_beta.{field}"), message)
+            .map_err(|e| {
+                let at = format!("alpha_beta[{i}]");
+                match e {
+                    PlanError::Invalid { field, message } => {
+                        JobError::invalid(at, format!("{field}: {message}"))
+                    }
+                    PlanError::Planning(crate::planning::PlanningError::OutOfRange {
+                        field,
+                        value,
+                        range,
+                    }) => JobError::invalid(at, format!("{field} = {value} is outside {range}")),
+                    other => JobError::invalid(at, other),
                 }
-                other => JobError::invalid("alpha_beta", other),
             })?;
         }
         PlanParams {

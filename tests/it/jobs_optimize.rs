@@ -286,3 +286,87 @@ async fn calibrate_job_writes_the_table() {
     assert!(p.to_string().contains("omegas"), "{p}");
     app.stop().await;
 }
+
+/// Every kind's request errors name the field to change by its path, the
+/// `field` member exactly (before, type errors of any field said `params`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn request_errors_name_the_field_path() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let mut bad_lattice = small_table();
+    bad_lattice["lattice"] = json!("fine");
+    let mut bad_weight = small_table();
+    bad_weight["terms"][0]["weight"] = json!("heavy");
+    let plan =
+        |params: Value| json!({"kind": "plan", "density_example": "gradient", "params": params});
+    for (body, field) in [
+        (plan(json!({"points": -1})), "params.points"),
+        (plan(json!({"points": 100, "bogus": 1})), "params.bogus"),
+        (plan(json!({"seed": "seven"})), "params.seed"),
+        (
+            json!({"kind": "plan", "density_example": "gradient", "example_size": "big"}),
+            "example_size",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "generations": "many"}),
+            "generations",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "k": -5}),
+            "k",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "method": "magic"}),
+            "method",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "seed": -1}),
+            "seed",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": bad_lattice}),
+            "scenario.lattice",
+        ),
+        (
+            // A term is an internally tagged enum: serde reads it whole,
+            // so the path ends at the term.
+            json!({"kind": "optimize", "scenario": bad_weight}),
+            "scenario.terms[0]",
+        ),
+        (
+            json!({"kind": "calibrate", "alpha_beta": [[2.0, 1.5], [0.5, 2.0]]}),
+            "alpha_beta[1]",
+        ),
+        (
+            json!({"kind": "calibrate", "omegas": [0.5, "x"]}),
+            "omegas[1]",
+        ),
+        (json!({"kind": "calibrate", "points": "many"}), "points"),
+    ] {
+        let res = post(&app, body.clone()).await;
+        let p = problem(res, 422).await;
+        assert_eq!(p["field"], field, "{body}: {p:#}");
+        let detail = p["detail"].as_str().unwrap();
+        assert!(
+            detail.starts_with(&format!("{field}: ")),
+            "{body}: {detail}"
+        );
+        assert!(!detail.contains(&format!("{field}: {field}")), "{detail}");
+    }
+    // The list cursor is a job id: anything else is refused, not answered
+    // with an arbitrary page; the hyphenated spelling of an id is one.
+    let res = app
+        .client
+        .get(app.url("/v1/jobs?after=zzz"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(problem(res, 422).await["field"], "after");
+    let res = app
+        .client
+        .get(app.url("/v1/jobs?after=0190f5e2-8a7b-7cde-8f00-000000000000"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    app.stop().await;
+}

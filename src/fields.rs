@@ -1,0 +1,110 @@
+//! Where in a JSON document deserialization failed, as a field path
+//! (`params.points`, `alpha_beta[0]`, `terms[2].weight`): the one reading of
+//! serde's errors shared by the service's problems, the jobs' validation and
+//! the objective files, so that every "wrong type", "unknown variant" or
+//! "unknown field" message names the field a user has to change.
+//!
+//! Not a validator: range checks live with the types they check, and what a
+//! path means to HTTP (400 against 422) is the api module's business.
+
+use serde::de::DeserializeOwned;
+
+/// A serde error and the path of the field it is about (empty: the
+/// document itself).
+#[derive(Debug)]
+pub struct FieldError {
+    pub path: String,
+    pub error: serde_json::Error,
+}
+
+impl FieldError {
+    /// The path of `e`, extended by the field's own name for an unknown
+    /// field (serde's path stops at the object holding it).
+    pub fn of(e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
+        let mut path = e.path().to_string();
+        if path == "." {
+            path.clear();
+        }
+        let error = e.into_inner();
+        if let Some(rest) = error.to_string().strip_prefix("unknown field `")
+            && let Some(name) = rest.split('`').next()
+            && path.rsplit('.').next() != Some(name)
+        {
+            path = join(&path, name);
+        }
+        FieldError { path, error }
+    }
+
+    /// The field under `prefix` (`prefix` itself at the root).
+    pub fn field(&self, prefix: &str) -> String {
+        join(prefix, &self.path)
+    }
+}
+
+impl std::fmt::Display for FieldError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
+/// `prefix.path`, or whichever of the two is not empty.
+pub fn join(prefix: &str, path: &str) -> String {
+    match (prefix.is_empty(), path.is_empty() || path == ".") {
+        (_, true) => prefix.to_string(),
+        (true, false) => path.to_string(),
+        (false, false) => format!("{prefix}.{path}"),
+    }
+}
+
+/// `serde_json::from_value`, with the failing field's path.
+pub fn from_value<T: DeserializeOwned>(v: serde_json::Value) -> Result<T, FieldError> {
+    serde_path_to_error::deserialize(v).map_err(FieldError::of)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Inner {
+        points: usize,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Outer {
+        #[serde(default)]
+        params: Option<Inner>,
+        #[serde(default)]
+        pairs: Vec<(f64, f64)>,
+    }
+
+    fn path_of(v: serde_json::Value) -> String {
+        from_value::<Outer>(v).unwrap_err().path
+    }
+
+    #[test]
+    fn paths_name_the_nested_field_element_or_unknown_name() {
+        use serde_json::json;
+        assert_eq!(path_of(json!({"params": {"points": -1}})), "params.points");
+        assert_eq!(
+            path_of(json!({"params": {"points": 1, "bogus": 2}})),
+            "params.bogus"
+        );
+        assert_eq!(path_of(json!({"bogus": 2})), "bogus");
+        assert_eq!(
+            path_of(json!({"pairs": [[1.0, 2.0], [1.0, "x"]]})),
+            "pairs[1][1]"
+        );
+        assert_eq!(path_of(json!("text")), "");
+        let e = from_value::<Outer>(json!({"params": {"points": "x"}})).unwrap_err();
+        assert_eq!(e.field("body"), "body.params.points");
+        assert!(e.to_string().contains("expected usize"), "{e}");
+        assert_eq!(join("", ""), "");
+        assert_eq!(join("params", ""), "params");
+    }
+}
