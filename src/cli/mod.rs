@@ -70,10 +70,15 @@ pub struct CliError {
 
 impl CliError {
     pub fn new(arg: impl Into<String>, message: impl std::fmt::Display) -> Self {
-        CliError {
-            arg: arg.into(),
-            message: message.to_string(),
+        let arg = arg.into();
+        let mut message = message.to_string();
+        // The library's messages lead with their field (`points: …`); under
+        // the flag of the same name (`--points`) it would be said twice.
+        let field = arg.trim_start_matches('-').replace('-', "_");
+        if let Some(rest) = message.strip_prefix(&format!("{field}: ")) {
+            message = rest.to_string();
         }
+        CliError { arg, message }
     }
 }
 

@@ -112,8 +112,7 @@ pub fn run(a: SampleArgs) -> CliResult {
         let arg = match &e {
             SampleError::Points { .. }
             | SampleError::DitherLattice { .. }
-            | SampleError::DitherCount { .. }
-            | SampleError::StratifiedCount { .. } => "--points",
+            | SampleError::DitherCount { .. } => "--points",
             SampleError::EmptyDensity => "--density",
             SampleError::Config { field, .. } => match *field {
                 "max_iterations" => "--iterations",

@@ -515,12 +515,26 @@ impl DesignScenario {
         }
         let cloth = self.cloth_spec();
         cloth.validate().map_err(|e| match e {
-            sim::SimError::Invalid { field, .. } => err(format!("cloth.{field}"), e),
+            sim::SimError::Invalid {
+                field,
+                value,
+                expected,
+            } => err(
+                format!("cloth.{field}"),
+                format!("{value} is not valid; expected {expected}"),
+            ),
             other => err("cloth", other),
         })?;
         let scenario = self.scenario.to_scenario();
         let scenario_err = |e: sim::SimError| match e {
-            sim::SimError::Invalid { field, .. } => err(format!("scenario.{field}"), e),
+            sim::SimError::Invalid {
+                field,
+                value,
+                expected,
+            } => err(
+                format!("scenario.{field}"),
+                format!("{value} is not valid; expected {expected}"),
+            ),
             other => err("scenario", other),
         };
         match &scenario {

@@ -194,17 +194,9 @@ pub enum SampleError {
         max: usize,
     },
     #[error(
-        "points: dithering cannot produce {requested} points within 1 % on this map; the nearest lattice gives {nearest} (stratified or cvt land on any count)"
+        "points: dithering cannot produce {requested} points within 1 % on this map; the nearest lattice gives {nearest}; ask for {nearest}, or use cvt, which lands on any count"
     )]
     DitherCount { requested: usize, nearest: usize },
-    #[error(
-        "points: stratified sampling (inflation {inflation}) cannot produce {requested} points within 1 %; the nearest layout gives {nearest}"
-    )]
-    StratifiedCount {
-        requested: usize,
-        nearest: usize,
-        inflation: u32,
-    },
     #[error("sampling was cancelled")]
     Cancelled,
     #[error("geometry: {0}")]
@@ -331,15 +323,10 @@ pub fn sample(
             out.dither = Some(layout);
         }
         SamplingMethod::Stratified => {
-            let (layout, count) = stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation);
-            if !count_is_close(count, n) {
-                return Err(SampleError::StratifiedCount {
-                    requested: n,
-                    nearest: count,
-                    inflation: cfg.inflation,
-                });
-            }
-            out.points = stratified::sample(&grid, &layout, &mut rng);
+            let (mut layout, _) = stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation);
+            let changes = stratified::apportion(&grid, &layout, n);
+            layout.adjusted = changes.iter().sum();
+            out.points = stratified::sample(&grid, &layout, &changes, &mut rng);
             out.stratified = Some(layout);
         }
         SamplingMethod::Cvt => {

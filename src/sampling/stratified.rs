@@ -14,7 +14,15 @@
 //! 2 : 1); the first g whose best grid is within 1 % of N wins.
 //!
 //! Because of the floor in eq. 3.2 the density response is quantised: a
-//! cell needs p ≥ 1/g² to receive any point at all.
+//! cell needs p ≥ 1/g² to receive any point at all; and the totals are sums
+//! of squares, so for many counts no layout lands within 1 % (below 100
+//! points, where 1 % means exact, most odd counts on a ramp). Then the
+//! nearest layout is drawn and the few points it is off are apportioned
+//! (`apportion`): a missing point goes to the cell with the most ρ-mass per
+//! point, a surplus one leaves the cell with the least (the highest-averages
+//! rule), so that every count lands exactly and the cells stay as close to
+//! proportional as the layout allows. A layout within 1 % is drawn as the
+//! thesis says, unchanged.
 //!
 //! Not a blue-noise sampler: points in neighbouring strata can nearly touch
 //! (the thesis' "clusters"); `cvt` relaxes them.
@@ -33,6 +41,10 @@ pub struct StratifiedLayout {
     pub subgrid: u32,
     /// k of eq. 3.3.
     pub inflation: u32,
+    /// Points added (+) or removed (−) after eq. 3.2 to land on the count
+    /// asked for (`apportion`); 0 when the layout itself is within 1 %.
+    #[serde(default)]
+    pub adjusted: i64,
 }
 
 impl StratifiedLayout {
@@ -182,6 +194,7 @@ fn best_for_subgrid(
                 rows,
                 subgrid: g,
                 inflation,
+                adjusted: 0,
             };
             let t = total(&layout, &cell_means(grid, columns, rows));
             let err = (t as f64 - n as f64).abs();
@@ -193,22 +206,108 @@ fn best_for_subgrid(
     best
 }
 
-/// Draw the jittered points of `layout`.
-pub fn sample(grid: &Grid, layout: &StratifiedLayout, rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+/// Per-cell changes (row-major) that take `layout`'s count to exactly `n`;
+/// empty when its own count is within 1 % of `n`. Highest averages on the
+/// cells' ρ-mass (equal areas, so their mean ρ): each missing point goes
+/// to the cell with the largest p / (c + 1), each surplus one leaves the
+/// cell with the smallest p / c, c its current count; ties to the lower
+/// index, so the result is deterministic.
+pub fn apportion(grid: &Grid, layout: &StratifiedLayout, n: usize) -> Vec<i64> {
+    use std::cmp::Ordering;
+    use std::collections::BinaryHeap;
+    let means = cell_means(grid, layout.columns, layout.rows);
+    let counts: Vec<usize> = means
+        .iter()
+        .map(|&p| layout.strata_per_side(p).pow(2))
+        .collect();
+    let have: usize = counts.iter().sum();
+    if super::count_is_close(have, n) {
+        return Vec::new();
+    }
+    /// A cell's priority: larger first, then the lower index.
+    struct Key(f64, usize);
+    impl PartialEq for Key {
+        fn eq(&self, o: &Key) -> bool {
+            self.cmp(o) == Ordering::Equal
+        }
+    }
+    impl Eq for Key {}
+    impl PartialOrd for Key {
+        fn partial_cmp(&self, o: &Key) -> Option<Ordering> {
+            Some(self.cmp(o))
+        }
+    }
+    impl Ord for Key {
+        fn cmp(&self, o: &Key) -> Ordering {
+            self.0.total_cmp(&o.0).then(o.1.cmp(&self.1))
+        }
+    }
+    let mut change = vec![0i64; counts.len()];
+    let count = |k: usize, change: &[i64]| (counts[k] as i64 + change[k]) as f64;
+    if have < n {
+        let mut heap: BinaryHeap<Key> = (0..counts.len())
+            .filter(|&k| means[k] > 0.0)
+            .map(|k| Key(means[k] / (count(k, &change) + 1.0), k))
+            .collect();
+        for _ in have..n {
+            // A map with mass has a cell with p > 0 (else EmptyDensity).
+            let Some(Key(_, k)) = heap.pop() else { break };
+            change[k] += 1;
+            heap.push(Key(means[k] / (count(k, &change) + 1.0), k));
+        }
+    } else {
+        let mut heap: BinaryHeap<Key> = (0..counts.len())
+            .filter(|&k| counts[k] > 0)
+            .map(|k| Key(-means[k] / count(k, &change), k))
+            .collect();
+        for _ in n..have {
+            let Some(Key(_, k)) = heap.pop() else { break };
+            change[k] -= 1;
+            if count(k, &change) > 0.0 {
+                heap.push(Key(-means[k] / count(k, &change), k));
+            }
+        }
+    }
+    change
+}
+
+/// Draw the jittered points of `layout`, with the per-cell `changes` of
+/// [`apportion`] (empty: the layout as eq. 3.2 gives it). A removed point
+/// leaves a stratum chosen at random; an added one is uniform in its cell.
+pub fn sample(
+    grid: &Grid,
+    layout: &StratifiedLayout,
+    changes: &[i64],
+    rng: &mut ChaCha8Rng,
+) -> Vec<[f64; 2]> {
     let means = cell_means(grid, layout.columns, layout.rows);
     let (cw, ch) = (
         grid.width_mm / layout.columns as f64,
         grid.height_mm / layout.rows as f64,
     );
-    let mut pts = Vec::with_capacity(total(layout, &means));
+    let extra: i64 = changes.iter().sum();
+    let mut pts = Vec::with_capacity((total(layout, &means) as i64 + extra).max(0) as usize);
+    let mut skip = Vec::new();
     for (k, &p) in means.iter().enumerate() {
         let s = layout.strata_per_side(p);
         let (x0, y0) = (
             (k % layout.columns) as f64 * cw,
             (k / layout.columns) as f64 * ch,
         );
+        let change = changes.get(k).copied().unwrap_or(0);
+        skip.clear();
+        if change < 0 {
+            skip.resize(s * s, false);
+            let drop = (change.unsigned_abs() as usize).min(s * s);
+            for i in rand::seq::index::sample(rng, s * s, drop) {
+                skip[i] = true;
+            }
+        }
         for a in 0..s {
             for b in 0..s {
+                if skip.get(a * s + b) == Some(&true) {
+                    continue;
+                }
                 let u = open01(rng);
                 let v = open01(rng);
                 pts.push([
@@ -216,6 +315,11 @@ pub fn sample(grid: &Grid, layout: &StratifiedLayout, rng: &mut ChaCha8Rng) -> V
                     y0 + (a as f64 + v) * ch / s as f64,
                 ]);
             }
+        }
+        for _ in 0..change.max(0) {
+            let u = open01(rng);
+            let v = open01(rng);
+            pts.push([x0 + u * cw, y0 + v * ch]);
         }
     }
     pts

@@ -182,9 +182,10 @@ fn stratified_counts_follow_eq_3_2_exactly() {
             rows: 10,
             subgrid: g,
             inflation: k,
+            adjusted: 0,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let pts = stratified::sample(&grid, &layout, &mut rng);
+        let pts = stratified::sample(&grid, &layout, &[], &mut rng);
         let mut counts = [[0usize; 10]; 10];
         for p in &pts {
             counts[(p[1] / 10.0) as usize][(p[0] / 10.0) as usize] += 1;
@@ -203,6 +204,7 @@ fn stratified_counts_follow_eq_3_2_exactly() {
         rows: 1,
         subgrid: 10,
         inflation: 1,
+        adjusted: 0,
     };
     assert_eq!(l.strata_per_side(1.0).pow(2), 100);
     assert_eq!(l.strata_per_side(127.0 / 255.0).pow(2), 49);
@@ -217,8 +219,9 @@ fn stratified_points_are_jittered_one_per_stratum() {
         rows: 3,
         subgrid: 4,
         inflation: 1,
+        adjusted: 0,
     };
-    let pts = stratified::sample(&grid, &layout, &mut ChaCha8Rng::seed_from_u64(1));
+    let pts = stratified::sample(&grid, &layout, &[], &mut ChaCha8Rng::seed_from_u64(1));
     // 12 × 12 strata of 2.5 mm: each holds exactly one point, off-centre.
     let mut seen = [[0u8; 12]; 12];
     for p in &pts {
@@ -263,38 +266,133 @@ fn stratified_lands_within_one_percent_where_square_cells_cannot() {
         let fab = map.fabric();
         assert!(o.points.iter().all(|p| fab.contains_strictly(p[0], p[1])));
         let l = o.stratified.expect("the layout is reported");
-        let (cw, ch) = (
-            fab.width_mm / l.columns as f64,
-            fab.height_mm / l.rows as f64,
-        );
-        let (w, h) = (map.width() as usize, map.height() as usize);
-        let (pw, ph) = (fab.width_mm / w as f64, fab.height_mm / h as f64);
-        let mut counts = vec![0usize; l.columns * l.rows];
-        for p in &o.points {
-            let (i, j) = ((p[0] / cw) as usize, (p[1] / ch) as usize);
-            counts[j.min(l.rows - 1) * l.columns + i.min(l.columns - 1)] += 1;
-        }
+        assert_eq!(l.adjusted, 0, "a layout within 1 % is drawn unchanged");
+        let counts = cell_counts(&o.points, &l, &fab);
         for (c, &count) in counts.iter().enumerate() {
-            let (x0, y0) = ((c % l.columns) as f64 * cw, (c / l.columns) as f64 * ch);
-            // The cell's mean ρ: every pixel weighted by its overlap area.
-            let mut mass = 0.0;
-            for py in 0..h {
-                let oy = ((y0 + ch).min((py + 1) as f64 * ph) - y0.max(py as f64 * ph)).max(0.0);
-                if oy == 0.0 {
-                    continue;
-                }
-                for px in 0..w {
-                    let ox =
-                        ((x0 + cw).min((px + 1) as f64 * pw) - x0.max(px as f64 * pw)).max(0.0);
-                    mass += ox * oy * map.values()[py * w + px];
-                }
-            }
-            let p = mass / (cw * ch);
-            let gs = l.subgrid as f64 * p.sqrt();
-            let s = l.inflation as usize * (gs + 1e-9 * (1.0 + gs)).floor() as usize;
-            assert_eq!(count, s * s, "n = {n}, cell {c}: p = {p}, layout {l:?}");
+            let p = cell_mean(map, &l, c);
+            assert_eq!(
+                count,
+                eq_3_2(&l, p),
+                "n = {n}, cell {c}: p = {p}, layout {l:?}"
+            );
         }
     }
+}
+
+/// Points per cell of `l` (row-major).
+fn cell_counts(points: &[[f64; 2]], l: &StratifiedLayout, fab: &FabricSize) -> Vec<usize> {
+    let (cw, ch) = (
+        fab.width_mm / l.columns as f64,
+        fab.height_mm / l.rows as f64,
+    );
+    let mut counts = vec![0usize; l.columns * l.rows];
+    for p in points {
+        let (i, j) = ((p[0] / cw) as usize, (p[1] / ch) as usize);
+        counts[j.min(l.rows - 1) * l.columns + i.min(l.columns - 1)] += 1;
+    }
+    counts
+}
+
+/// Mean ρ of cell `c` of `l`, from the pixels: every pixel weighted by its
+/// overlap area with the cell (eq. 3.1's p).
+fn cell_mean(map: &DensityMap, l: &StratifiedLayout, c: usize) -> f64 {
+    let fab = map.fabric();
+    let (cw, ch) = (
+        fab.width_mm / l.columns as f64,
+        fab.height_mm / l.rows as f64,
+    );
+    let (w, h) = (map.width() as usize, map.height() as usize);
+    let (pw, ph) = (fab.width_mm / w as f64, fab.height_mm / h as f64);
+    let (x0, y0) = ((c % l.columns) as f64 * cw, (c / l.columns) as f64 * ch);
+    let mut mass = 0.0;
+    for py in 0..h {
+        let oy = ((y0 + ch).min((py + 1) as f64 * ph) - y0.max(py as f64 * ph)).max(0.0);
+        if oy == 0.0 {
+            continue;
+        }
+        for px in 0..w {
+            let ox = ((x0 + cw).min((px + 1) as f64 * pw) - x0.max(px as f64 * pw)).max(0.0);
+            mass += ox * oy * map.values()[py * w + px];
+        }
+    }
+    mass / (cw * ch)
+}
+
+/// s² points of a cell of mean density p (eq. 3.2–3.3), written out here.
+fn eq_3_2(l: &StratifiedLayout, p: f64) -> usize {
+    let gs = l.subgrid as f64 * p.sqrt();
+    let s = l.inflation as usize * (gs + 1e-9 * (1.0 + gs)).floor() as usize;
+    s * s
+}
+
+#[test]
+fn stratified_lands_exactly_where_no_layout_is_within_one_percent() {
+    // Below 100 points 1 % means exact, and most odd counts have no layout
+    // (sums of squares s²): each of these was refused before. Now the count
+    // is exact, the layout's eq. 3.2 counts are changed by `adjusted` points
+    // in all, and the changes follow the highest-averages rule on the
+    // cells' mass: every cell that gained a point claimed it with a
+    // quotient p / c no other cell's next quotient p / (c + 1) beats; every
+    // cell that lost one had p / (c + 1) no larger than any remaining p / c.
+    let ramp = {
+        let v = (0..80 * 50)
+            .map(|k| 1.0 - ((k % 80) * 3 % 256) as f64 / 255.0)
+            .collect();
+        DensityMap::from_values(80, 50, v, FabricSize::default()).unwrap()
+    };
+    let square = FabricSize::default();
+    let maps = [
+        ramp,
+        example("gradient", 128, square),
+        example("circles", 128, square),
+        example("flat", 64, FabricSize::new(150.0, 60.0).unwrap()),
+    ];
+    let mut adjusted_cases = 0;
+    for map in &maps {
+        for n in [1, 2, 3, 7, 11, 13, 17, 31, 61, 97] {
+            let o = run(map, &cfg(SamplingMethod::Stratified, n));
+            assert_eq!(o.points.len(), n, "n = {n}");
+            let fab = map.fabric();
+            assert!(o.points.iter().all(|p| fab.contains_strictly(p[0], p[1])));
+            assert_eq!(o, run(map, &cfg(SamplingMethod::Stratified, n)), "seeded");
+            let l = o.stratified.expect("the layout is reported");
+            let counts = cell_counts(&o.points, &l, &fab);
+            let means: Vec<f64> = (0..counts.len()).map(|c| cell_mean(map, &l, c)).collect();
+            let base: Vec<usize> = means.iter().map(|&p| eq_3_2(&l, p)).collect();
+            let total: usize = base.iter().sum();
+            assert_eq!(l.adjusted, n as i64 - total as i64, "n = {n}, {l:?}");
+            if l.adjusted == 0 {
+                assert_eq!(counts, base);
+                continue;
+            }
+            adjusted_cases += 1;
+            let tol = 1e-9;
+            if l.adjusted > 0 {
+                assert!(counts.iter().zip(&base).all(|(c, b)| c >= b));
+                let next = (0..counts.len())
+                    .map(|k| means[k] / (counts[k] + 1) as f64)
+                    .fold(0.0f64, f64::max);
+                for k in (0..counts.len()).filter(|&k| counts[k] > base[k]) {
+                    let claim = means[k] / counts[k] as f64;
+                    assert!(claim >= next - tol, "n = {n}, cell {k}: {claim} < {next}");
+                }
+            } else {
+                assert!(counts.iter().zip(&base).all(|(c, b)| c <= b));
+                let keep = (0..counts.len())
+                    .filter(|&k| counts[k] > 0)
+                    .map(|k| means[k] / counts[k] as f64)
+                    .fold(f64::INFINITY, f64::min);
+                for k in (0..counts.len()).filter(|&k| counts[k] < base[k]) {
+                    let lost = means[k] / (counts[k] + 1) as f64;
+                    assert!(lost <= keep + tol, "n = {n}, cell {k}: {lost} > {keep}");
+                }
+            }
+        }
+    }
+    assert!(
+        adjusted_cases >= 10,
+        "{adjusted_cases} cases needed a change"
+    );
 }
 
 #[test]

@@ -127,10 +127,16 @@ fn bomb_png(w: u32, h: u32) -> Vec<u8> {
     out
 }
 
-/// Exit 2, exactly one line on stderr, naming `arg`.
+/// Exit 2, exactly one line on stderr, naming `arg` once (not `--points:
+/// points: …`).
 fn refused(dir: &Path, args: &[&str], arg: &str) {
     let stderr = cli_err(dir, args, arg);
     assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+    let field = arg.trim_start_matches('-').replace('-', "_");
+    assert!(
+        !stderr.contains(&format!("{arg}: {field}:")),
+        "{args:?}: the field is named twice: {stderr}"
+    );
 }
 
 #[test]
