@@ -180,13 +180,14 @@ pub struct MachineLimitsDoc {
 #[serde(deny_unknown_fields)]
 #[schema(example = json!({"density_example": "circles", "direction_example": "circles-tangent", "params": {"points": 3000, "seed": 1}}))]
 pub struct PlanRequest {
-    /// Density PNG, base64 (standard alphabet, padding optional).
+    /// Density PNG, base64 (standard alphabet, padding and line breaks
+    /// optional; a `data:image/png;base64,…` URL is accepted as it is).
     #[schema(content_encoding = "base64", content_media_type = "image/png")]
     pub density_png: Option<String>,
     /// Built-in density example, e.g. `circles`.
     #[schema(example = "circles")]
     pub density_example: Option<String>,
-    /// Direction PNG, base64.
+    /// Direction PNG, base64 (as `density_png`).
     #[schema(content_encoding = "base64", content_media_type = "image/png")]
     pub direction_png: Option<String>,
     /// Built-in direction example, e.g. `circles-tangent`.
@@ -665,10 +666,25 @@ fn map_bytes(src: &MapSource, size: u32, field: &'static str) -> Result<Vec<u8>,
     match src {
         MapSource::Upload(b) => Ok(b.clone()),
         MapSource::Base64(text, f) => {
-            // Line breaks (`base64` without -w0) and padding are tolerated.
+            // Line breaks (`base64` without -w0) and padding are tolerated,
+            // and so is a data URL (`canvas.toDataURL()` in a front end).
             let clean: String = text.chars().filter(|c| !c.is_ascii_whitespace()).collect();
+            let payload = match clean.split_once(',') {
+                Some((head, rest)) if head.to_ascii_lowercase().starts_with("data:") => {
+                    if !head.to_ascii_lowercase().ends_with(";base64") {
+                        return Err(ApiError::invalid(
+                            "bad_base64",
+                            *f,
+                            None,
+                            format!("{f}: a data URL must be base64 (data:image/png;base64,…)"),
+                        ));
+                    }
+                    rest
+                }
+                _ => clean.as_str(),
+            };
             base64::engine::general_purpose::STANDARD_NO_PAD
-                .decode(clean.trim_end_matches('='))
+                .decode(payload.trim_end_matches('='))
                 .map_err(|e| {
                     ApiError::invalid(
                         "bad_base64",

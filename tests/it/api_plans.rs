@@ -858,10 +858,35 @@ async fn json_plan_with_examples_or_base64_matches_multipart() {
         let url = app.url(&href);
         async move { c.get(url).send().await.unwrap().bytes().await.unwrap() }
     };
+    // The same bytes as a data URL (what a browser's canvas.toDataURL()
+    // gives) and wrapped at 76 columns (`base64` without -w0).
+    let data_url = format!("data:image/png;base64,{b64}");
+    let r = post_json(&app, json!({"density_png": data_url, "params": params})).await;
+    assert_eq!(r.status(), 201);
+    let by_url: Value = r.json().await.unwrap();
+    let wrapped: String = b64
+        .as_bytes()
+        .chunks(76)
+        .map(|c| format!("{}\n", std::str::from_utf8(c).unwrap()))
+        .collect();
+    let r = post_json(&app, json!({"density_png": wrapped, "params": params})).await;
+    assert_eq!(r.status(), 201);
+    let by_wrapped: Value = r.json().await.unwrap();
     let a = plan_of(&by_name).await;
     assert_eq!(a, plan_of(&by_bytes).await);
     assert_eq!(a, plan_of(&by_form).await);
+    assert_eq!(a, plan_of(&by_url).await);
+    assert_eq!(a, plan_of(&by_wrapped).await);
     assert_ne!(by_name["id"], by_bytes["id"]);
+    // A data URL that is not base64 names the field.
+    let r = post_json(
+        &app,
+        json!({"density_png": "data:image/png,%89PNG", "params": params}),
+    )
+    .await;
+    let p = problem(r, 422).await;
+    assert_eq!(p["field"], "density_png");
+    assert_eq!(p["code"], "bad_base64");
     app.stop().await;
 }
 
