@@ -151,6 +151,18 @@ pub fn run(a: SampleArgs) -> CliResult {
         "density exponent: {} (1 = points proportional to density)",
         opt(out.density_exponent, 3)
     );
+    if let Some(l) = &out.stratified {
+        println!(
+            "layout: {} x {} cells, g = {}, k = {}, adjusted by {:+} points",
+            l.columns, l.rows, l.subgrid, l.inflation, l.adjusted
+        );
+    }
+    if let Some(l) = &out.dither {
+        println!(
+            "layout: {} x {} lattice, density scaled by {:.4}",
+            l.columns, l.rows, l.scale
+        );
+    }
     Ok(())
 }
 

@@ -95,16 +95,26 @@ pub fn choose_layout(
 ) -> (StratifiedLayout, usize) {
     let gs: Vec<u32> = match subgrid {
         Some(g) => vec![g],
-        None => {
-            // 10, 9, 11, 8, 12, ... 1, then 20..=64 upwards.
-            let mut v = vec![10u32];
-            for d in 1..10 {
-                v.push(10 - d);
-                v.push(10 + d);
+        None => match start_subgrid(grid, n, inflation) {
+            // Enough cells at the thesis' g: 10, 9, 11, 8, 12, ... 1, then
+            // 20..=64 upwards, the first within 1 % wins.
+            10 => {
+                let mut v = vec![10u32];
+                for d in 1..10 {
+                    v.push(10 - d);
+                    v.push(10 + d);
+                }
+                v.extend(20..=64);
+                v
             }
-            v.extend(20..=64);
-            v
-        }
+            // A small count: only g near g₀, so that the cells stay many
+            // enough to follow the density; `apportion` makes the count
+            // exact (a far g would land on it with one or two cells).
+            g0 => [g0.saturating_sub(1), g0, g0 + 1]
+                .into_iter()
+                .filter(|&g| g >= 1)
+                .collect(),
+        },
     };
     let mut best: Option<Candidate> = None;
     // The first pass is unbounded (it always yields a layout); the second
@@ -129,6 +139,28 @@ pub fn choose_layout(
     }
     let (_, layout, t) = best.expect("at least one subgrid is tried");
     (layout, t)
+}
+
+/// Cells the search tries to keep at least (`start_subgrid`).
+const MIN_CELLS: f64 = 4.0;
+
+/// Where the search over g starts: the thesis' 10, or for small counts
+/// (below ≈ 400 × the mean ρ) the largest g that still leaves about
+/// `MIN_CELLS` cells. Eq. 3.2 follows the density only from cell to cell,
+/// so with g = 10 a small count got one or two cells and came out uniform
+/// (100 points on the gradient map: density exponent 0.0). Measured on the
+/// gradient, 50–200 points, dense-half/light-half point ratio against the
+/// mass ratio 2.4: 16 cells gave 1.5 (g = 2 quantises s² to 0, 1, 4), 8
+/// cells 1.5–4.0, 4 cells 2.6–4.0.
+fn start_subgrid(grid: &Grid, n: usize, inflation: u32) -> u32 {
+    let mean = (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12);
+    let k = inflation.max(1) as f64;
+    let g = (n as f64 / (MIN_CELLS * k * k * mean)).sqrt().floor();
+    if g.is_finite() {
+        (g as u32).clamp(1, 10)
+    } else {
+        10
+    }
 }
 
 /// |total − n|, the layout, its total.

@@ -266,7 +266,12 @@ fn stratified_lands_within_one_percent_where_square_cells_cannot() {
         let fab = map.fabric();
         assert!(o.points.iter().all(|p| fab.contains_strictly(p[0], p[1])));
         let l = o.stratified.expect("the layout is reported");
-        assert_eq!(l.adjusted, 0, "a layout within 1 % is drawn unchanged");
+        if l.adjusted != 0 {
+            // A small count whose layout (g near g₀) is not within 1 %:
+            // apportioned, checked by the test below.
+            assert_eq!(o.points.len(), *n);
+            continue;
+        }
         let counts = cell_counts(&o.points, &l, &fab);
         for (c, &count) in counts.iter().enumerate() {
             let p = cell_mean(map, &l, c);
@@ -616,4 +621,50 @@ fn config_round_trips_through_json_with_defaults() {
     assert_eq!(c.max_iterations, SampleConfig::default().max_iterations);
     let back: SampleConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
     assert_eq!(back, c);
+}
+
+#[test]
+fn stratified_small_counts_follow_the_density() {
+    // With the thesis' g = 10 a small count got one or two cells, each
+    // jittered uniformly: 100 points on the gradient map came out uniform
+    // (density exponent 0.0). Now g starts low enough for a few cells, so
+    // the dense half gets more points: at least half-way from uniform
+    // (ratio 1) to proportional (the halves' mass ratio, from the pixels).
+    // Before: 1.0 at n = 100 and 200 on the square fabric.
+    for fab in [FabricSize::default(), FabricSize::new(150.0, 60.0).unwrap()] {
+        let name = "gradient";
+        let map = example(name, 128, fab);
+        let (w, h) = (map.width() as usize, map.height() as usize);
+        let mass = |left: bool| -> f64 {
+            (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .filter(|&(x, _)| (x < w / 2) == left)
+                .map(|(x, y)| map.values()[y * w + x])
+                .sum()
+        };
+        let (ml, mr) = (mass(true), mass(false));
+        let (dense_left, ratio) = if ml > mr {
+            (true, ml / mr)
+        } else {
+            (false, mr / ml)
+        };
+        assert!(ratio > 2.0, "the gradient's halves: {ratio}");
+        for n in [50, 100, 200] {
+            let o = run(&map, &cfg(SamplingMethod::Stratified, n));
+            assert_eq!(o.points.len(), n);
+            let half = fab.width_mm / 2.0;
+            let left = o.points.iter().filter(|p| p[0] < half).count() as f64;
+            let right = n as f64 - left;
+            let got = if dense_left {
+                left / right
+            } else {
+                right / left
+            };
+            assert!(
+                got >= 1.0 + 0.5 * (ratio - 1.0),
+                "{name} {fab:?}, n = {n}: dense/light {got:.2}, mass ratio {ratio:.2}, {:?}",
+                o.stratified
+            );
+        }
+    }
 }
