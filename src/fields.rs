@@ -35,6 +35,15 @@ impl FieldError {
         FieldError { path, error }
     }
 
+    /// The path, or `root` for the document itself.
+    pub fn path_or(&self, root: &str) -> String {
+        if self.path.is_empty() {
+            root.to_string()
+        } else {
+            self.path.clone()
+        }
+    }
+
     /// The field under `prefix` (`prefix` itself at the root).
     pub fn field(&self, prefix: &str) -> String {
         join(prefix, &self.path)
@@ -104,6 +113,13 @@ mod tests {
         let e = from_value::<Outer>(json!({"params": {"points": "x"}})).unwrap_err();
         assert_eq!(e.field("body"), "body.params.points");
         assert!(e.to_string().contains("expected usize"), "{e}");
+        assert_eq!(e.path_or("body"), "params.points");
+        assert_eq!(
+            from_value::<Outer>(json!("text"))
+                .unwrap_err()
+                .path_or("body"),
+            "body"
+        );
         assert_eq!(join("", ""), "");
         assert_eq!(join("params", ""), "params");
     }

@@ -315,7 +315,6 @@ struct Submission {
     params: PlanParams,
 }
 
-/// Join a prefix and a serde path (`.` is the root).
 /// A serde error as a problem naming the field path: broken JSON is 400,
 /// a value of the wrong type, out of range or unknown is 422.
 fn json_error(e: serde_path_to_error::Error<serde_json::Error>, prefix: &str) -> ApiError {

@@ -68,6 +68,22 @@ fn err(field: impl Into<String>, message: impl std::fmt::Display) -> ObjectiveEr
     }
 }
 
+/// A simulator spec's error under `prefix` (`cloth`, `scenario`): an invalid
+/// field named `prefix.field`, its message without the field again.
+fn sim_err(prefix: &str, e: sim::SimError) -> ObjectiveError {
+    match e {
+        sim::SimError::Invalid {
+            field,
+            value,
+            expected,
+        } => err(
+            format!("{prefix}.{field}"),
+            format!("{value} is not valid; expected {expected}"),
+        ),
+        other => err(prefix, other),
+    }
+}
+
 /// The table of `sim::TableSpec`, every field optional (defaults: the
 /// thesis' uneven table).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -441,13 +457,8 @@ impl DesignScenario {
             );
         }
         obj.insert("terms".into(), serde_json::Value::Array(Vec::new()));
-        let mut s: DesignScenario = crate::fields::from_value(v).map_err(|e| {
-            let field = match e.path.as_str() {
-                "" => "scenario".to_string(),
-                p => p.to_string(),
-            };
-            err(field, e)
-        })?;
+        let mut s: DesignScenario =
+            crate::fields::from_value(v).map_err(|e| err(e.path_or("scenario"), e))?;
         s.terms = parsed;
         s.validate()?;
         Ok(s)
@@ -514,29 +525,9 @@ impl DesignScenario {
             }
         }
         let cloth = self.cloth_spec();
-        cloth.validate().map_err(|e| match e {
-            sim::SimError::Invalid {
-                field,
-                value,
-                expected,
-            } => err(
-                format!("cloth.{field}"),
-                format!("{value} is not valid; expected {expected}"),
-            ),
-            other => err("cloth", other),
-        })?;
+        cloth.validate().map_err(|e| sim_err("cloth", e))?;
         let scenario = self.scenario.to_scenario();
-        let scenario_err = |e: sim::SimError| match e {
-            sim::SimError::Invalid {
-                field,
-                value,
-                expected,
-            } => err(
-                format!("scenario.{field}"),
-                format!("{value} is not valid; expected {expected}"),
-            ),
-            other => err("scenario", other),
-        };
+        let scenario_err = |e| sim_err("scenario", e);
         match &scenario {
             Scenario::Table(t) => t.validate().map_err(scenario_err)?,
             Scenario::Cube(c) => c.validate().map_err(scenario_err)?,

@@ -34,13 +34,7 @@ pub fn available() -> Vec<Arc<dyn JobRunner>> {
 /// A request body as `T`; a failure names the field to change
 /// (`params.points`, `generations`, `alpha_beta[0]`).
 fn request<T: serde::de::DeserializeOwned>(body: serde_json::Value) -> Result<T, JobError> {
-    crate::fields::from_value(body).map_err(|e| {
-        let field = match e.path.as_str() {
-            "" => "body".to_string(),
-            p => p.to_string(),
-        };
-        JobError::invalid(field, e)
-    })
+    crate::fields::from_value(body).map_err(|e| JobError::invalid(e.path_or("body"), e))
 }
 
 /// Largest side of a rendered example map.

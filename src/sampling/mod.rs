@@ -323,10 +323,9 @@ pub fn sample(
             out.dither = Some(layout);
         }
         SamplingMethod::Stratified => {
-            let (mut layout, _) = stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation);
-            let changes = stratified::apportion(&grid, &layout, n);
-            layout.adjusted = changes.iter().sum();
-            out.points = stratified::sample(&grid, &layout, &changes, &mut rng);
+            let (layout, _) = stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation);
+            let (points, layout) = stratified::sample_exactly(&grid, &layout, n, &mut rng);
+            out.points = points;
             out.stratified = Some(layout);
         }
         SamplingMethod::Cvt => {

@@ -141,6 +141,11 @@ pub fn choose_layout(
     (layout, t)
 }
 
+/// The map's mean ρ over the fabric (floored so that estimates stay finite).
+fn mean_density(grid: &Grid) -> f64 {
+    (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12)
+}
+
 /// Cells the search tries to keep at least (`start_subgrid`).
 const MIN_CELLS: f64 = 4.0;
 
@@ -153,7 +158,7 @@ const MIN_CELLS: f64 = 4.0;
 /// mass ratio 2.4: 16 cells gave 1.5 (g = 2 quantises s² to 0, 1, 4), 8
 /// cells 1.5–4.0, 4 cells 2.6–4.0.
 fn start_subgrid(grid: &Grid, n: usize, inflation: u32) -> u32 {
-    let mean = (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12);
+    let mean = mean_density(grid);
     let k = inflation.max(1) as f64;
     let g = (n as f64 / (MIN_CELLS * k * k * mean)).sqrt().floor();
     if g.is_finite() {
@@ -198,7 +203,7 @@ fn best_for_subgrid(
     budget: &mut usize,
 ) -> Option<Candidate> {
     const MAX_CELLS_PER_SIDE: usize = 2048;
-    let mean = (grid.total_mass() / (grid.width_mm * grid.height_mm)).max(1e-12);
+    let mean = mean_density(grid);
     let aspect = grid.width_mm / grid.height_mm;
     let per_cell = (inflation as f64 * g as f64).powi(2) * mean;
     let cells = n as f64 / per_cell;
@@ -238,16 +243,16 @@ fn best_for_subgrid(
     best
 }
 
-/// Per-cell changes (row-major) that take `layout`'s count to exactly `n`;
+/// Per-cell changes (row-major, `means` the cells' mean ρ) that take
+/// `layout`'s count to exactly `n`;
 /// empty when its own count is within 1 % of `n`. Highest averages on the
 /// cells' ρ-mass (equal areas, so their mean ρ): each missing point goes
 /// to the cell with the largest p / (c + 1), each surplus one leaves the
 /// cell with the smallest p / c, c its current count; ties to the lower
 /// index, so the result is deterministic.
-pub fn apportion(grid: &Grid, layout: &StratifiedLayout, n: usize) -> Vec<i64> {
+fn apportion(means: &[f64], layout: &StratifiedLayout, n: usize) -> Vec<i64> {
     use std::cmp::Ordering;
     use std::collections::BinaryHeap;
-    let means = cell_means(grid, layout.columns, layout.rows);
     let counts: Vec<usize> = means
         .iter()
         .map(|&p| layout.strata_per_side(p).pow(2))
@@ -303,22 +308,46 @@ pub fn apportion(grid: &Grid, layout: &StratifiedLayout, n: usize) -> Vec<i64> {
     change
 }
 
-/// Draw the jittered points of `layout`, with the per-cell `changes` of
-/// [`apportion`] (empty: the layout as eq. 3.2 gives it). A removed point
-/// leaves a stratum chosen at random; an added one is uniform in its cell.
-pub fn sample(
+/// Draw the jittered points of `layout`, exactly as eq. 3.2 gives them.
+pub fn sample(grid: &Grid, layout: &StratifiedLayout, rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+    let means = cell_means(grid, layout.columns, layout.rows);
+    draw(grid, layout, &means, &[], rng)
+}
+
+/// Draw exactly `n` points of `layout`: eq. 3.2's, with the few points it
+/// is off apportioned (`apportion`); the layout comes back with
+/// `adjusted` set.
+pub fn sample_exactly(
     grid: &Grid,
     layout: &StratifiedLayout,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<[f64; 2]>, StratifiedLayout) {
+    let means = cell_means(grid, layout.columns, layout.rows);
+    let changes = apportion(&means, layout, n);
+    let layout = StratifiedLayout {
+        adjusted: changes.iter().sum(),
+        ..*layout
+    };
+    (draw(grid, &layout, &means, &changes, rng), layout)
+}
+
+/// The points of `layout` (cell means `means`) with the per-cell `changes`
+/// (empty: none). A removed point leaves a stratum chosen at random; an
+/// added one is uniform in its cell.
+fn draw(
+    grid: &Grid,
+    layout: &StratifiedLayout,
+    means: &[f64],
     changes: &[i64],
     rng: &mut ChaCha8Rng,
 ) -> Vec<[f64; 2]> {
-    let means = cell_means(grid, layout.columns, layout.rows);
     let (cw, ch) = (
         grid.width_mm / layout.columns as f64,
         grid.height_mm / layout.rows as f64,
     );
     let extra: i64 = changes.iter().sum();
-    let mut pts = Vec::with_capacity((total(layout, &means) as i64 + extra).max(0) as usize);
+    let mut pts = Vec::with_capacity((total(layout, means) as i64 + extra).max(0) as usize);
     let mut skip = Vec::new();
     for (k, &p) in means.iter().enumerate() {
         let s = layout.strata_per_side(p);

@@ -185,7 +185,7 @@ fn stratified_counts_follow_eq_3_2_exactly() {
             adjusted: 0,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let pts = stratified::sample(&grid, &layout, &[], &mut rng);
+        let pts = stratified::sample(&grid, &layout, &mut rng);
         let mut counts = [[0usize; 10]; 10];
         for p in &pts {
             counts[(p[1] / 10.0) as usize][(p[0] / 10.0) as usize] += 1;
@@ -221,7 +221,7 @@ fn stratified_points_are_jittered_one_per_stratum() {
         inflation: 1,
         adjusted: 0,
     };
-    let pts = stratified::sample(&grid, &layout, &[], &mut ChaCha8Rng::seed_from_u64(1));
+    let pts = stratified::sample(&grid, &layout, &mut ChaCha8Rng::seed_from_u64(1));
     // 12 × 12 strata of 2.5 mm: each holds exactly one point, off-centre.
     let mut seen = [[0u8; 12]; 12];
     for p in &pts {
