@@ -91,15 +91,48 @@ impl Default for MachineLimits {
     }
 }
 
-/// A machine limit out of its range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{field}: {value} is outside the allowed range {min}..={max}")]
+/// The most a stitch's length, or the distance of two penetrations, can
+/// change when a machine file rounds both ends to its 0.1 mm grid
+/// (0.05 mm per axis at each end: 0.1·√2 mm). The walk plans that far
+/// inside the limits so that the file it becomes keeps them too.
+pub const GRID_ROUNDING_MM: f64 = 0.1 * std::f64::consts::SQRT_2;
+
+/// A machine limit out of its range: `min..=max`, or `min..<max` when
+/// `max` is excluded (the shortest stitch must be shorter than the longest).
+#[derive(Debug, Clone, PartialEq)]
 pub struct LimitError {
     pub field: &'static str,
     pub value: f64,
     pub min: f64,
     pub max: f64,
+    pub max_excluded: bool,
 }
+
+impl LimitError {
+    /// The allowed range, as the message writes it.
+    pub fn range(&self) -> String {
+        let op = if self.max_excluded { "<" } else { "=" };
+        format!("{}..{op}{}", self.min, self.max)
+    }
+}
+
+impl std::fmt::Display for LimitError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}: {} is outside the allowed range {}",
+            self.field,
+            self.value,
+            self.range()
+        )?;
+        if self.max_excluded {
+            write!(f, " (it must be below max_stitch_mm)")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for LimitError {}
 
 impl MachineLimits {
     /// Check every field against its physically meaningful range.
@@ -113,6 +146,7 @@ impl MachineLimits {
                     value,
                     min,
                     max,
+                    max_excluded: false,
                 })
             }
         };
@@ -124,6 +158,7 @@ impl MachineLimits {
                 value: self.min_stitch_mm,
                 min: 0.0,
                 max: self.max_stitch_mm,
+                max_excluded: true,
             });
         }
         check(

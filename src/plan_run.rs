@@ -97,10 +97,13 @@ impl InputError {
                     Some(format!("{lo:.3}..{hi:.3} on these maps"))
                 }
                 PlanError::Planning(P::OutOfRange { range, .. }) => Some((*range).into()),
-                PlanError::Planning(P::Limits(l)) => Some(format!("{}..={}", l.min, l.max)),
+                PlanError::Planning(P::Limits(l)) => Some(l.range()),
                 PlanError::Planning(P::Boundary(b)) => Some(match b {
                     B::TooFewPoints { .. } => "at least 2 points per polyline".into(),
                     B::NotFinite { .. } => "finite coordinates".into(),
+                    B::OutOfRange { .. } => {
+                        format!("±{} mm", crate::planning::boundary::MAX_COORDINATE_MM)
+                    }
                     B::SelfIntersecting { .. } => "no self-intersection".into(),
                     B::TooMany { what, limit, .. } => format!("{limit} {what}"),
                 }),
@@ -133,6 +136,9 @@ fn boundary_field(b: &crate::planning::BoundaryError) -> String {
             format!("boundaries[{polyline}]")
         }
         B::NotFinite {
+            polyline, point, ..
+        }
+        | B::OutOfRange {
             polyline, point, ..
         } => format!("boundaries[{polyline}][{point}]"),
         B::TooMany { .. } => "boundaries".into(),

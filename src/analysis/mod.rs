@@ -229,10 +229,22 @@ fn blend(img: &mut image::RgbImage, x: i64, y: i64, c: [u8; 3], a: f32) {
 }
 
 /// A line by sampling every half pixel; `dash` > 0 draws dashes of that many pixels.
+/// Only the part inside the picture is sampled, so the cost is bounded by
+/// the picture, not by how far a line (a boundary, say) reaches beyond it.
 fn line(img: &mut image::RgbImage, a: [f64; 2], b: [f64; 2], c: [u8; 3], width: i64, dash: f64) {
     let len = dist(a, b);
+    if !len.is_finite() {
+        return;
+    }
+    let m = width as f64 + 1.0;
+    let hi = [img.width() as f64 + m, img.height() as f64 + m];
+    let Some((t0, t1)) = clip_parameters(a, b, [-m, -m], hi) else {
+        return;
+    };
     let steps = (len * 2.0).ceil().max(1.0) as usize;
-    for k in 0..=steps {
+    let k0 = (t0 * steps as f64).floor() as usize;
+    let k1 = ((t1 * steps as f64).ceil() as usize).min(steps);
+    for k in k0..=k1 {
         let t = k as f64 / steps as f64;
         if dash > 0.0 && ((t * len / dash) as usize) % 2 == 1 {
             continue;
@@ -251,6 +263,30 @@ fn line(img: &mut image::RgbImage, a: [f64; 2], b: [f64; 2], c: [u8; 3], width: 
             }
         }
     }
+}
+
+/// The parameter range [t0, t1] of segment ab inside the box lo..hi
+/// (Liang–Barsky), or None when it misses the box.
+fn clip_parameters(a: [f64; 2], b: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for axis in 0..2 {
+        let d = b[axis] - a[axis];
+        for (p, q) in [(-d, a[axis] - lo[axis]), (d, hi[axis] - a[axis])] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return None;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
 }
 
 fn picture_size(fabric: &FabricSize, max_side_px: u32) -> (u32, u32, f64) {
@@ -381,6 +417,33 @@ pub fn reversed_colours(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lines_far_beyond_the_picture_draw_only_their_visible_part() {
+        let touched = |a: [f64; 2], b: [f64; 2]| {
+            let mut img = image::RgbImage::from_pixel(64, 32, image::Rgb([255, 255, 255]));
+            line(&mut img, a, b, [0, 0, 0], 1, 0.0);
+            img.enumerate_pixels()
+                .filter(|(_, _, p)| p.0 != [255, 255, 255])
+                .map(|(x, y, _)| (x, y))
+                .collect::<Vec<_>>()
+        };
+        // A line a billion pixels long each way (it used to be sampled all
+        // along, hanging a plan's preview): exactly the row it crosses.
+        let far = touched([-1e12, 10.0], [1e12, 10.0]);
+        assert_eq!(far, (0..64).map(|x| (x, 10)).collect::<Vec<_>>());
+        // The same as the line from just outside to just outside.
+        assert_eq!(far, touched([-3.0, 10.0], [70.0, 10.0]));
+        // A diagonal entering and leaving through corners' sides.
+        let d = touched([-1e9, -1e9], [1e9, 1e9]);
+        assert!(
+            d.contains(&(0, 0)) && d.contains(&(31, 31)) && d.len() >= 32,
+            "{d:?}"
+        );
+        // Lines missing the picture draw nothing.
+        assert!(touched([-1e9, -5.0], [1e9, -5.0]).is_empty());
+        assert!(touched([100.0, -1e9], [100.0, 1e9]).is_empty());
+    }
 
     #[test]
     fn scr_counts_by_the_45_degree_rule() {

@@ -139,6 +139,7 @@ pub enum CostDoc {
 
 /// A fabric rectangle, mm.
 #[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 pub struct FabricDoc {
     #[schema(exclusive_minimum = 0.0, maximum = 10000.0, example = 100.0)]
@@ -874,6 +875,15 @@ async fn create_inner(s: &AppState, req: Request) -> Result<Response, ApiError> 
         });
     };
     let max_points = s.config.limits.max_points;
+    // Points are counted against this server's limit, not the library's.
+    if job.params.points == 0 {
+        return Err(ApiError::invalid(
+            "invalid_parameter",
+            "params.points",
+            Some(format!("1..={max_points}")),
+            format!("params.points: 0 is outside 1..={max_points}"),
+        ));
+    }
     if job.params.points > max_points {
         return Err(ApiError::invalid(
             "too_many_points",
@@ -1065,7 +1075,10 @@ async fn artefact(
             serde_json::from_slice(&a.body).map_err(|e| ApiError::Internal(e.to_string()))?;
         return Ok(problem_response(&p));
     }
-    let filename = format!("{}-{name}", &id[..8.min(id.len())]);
+    // The whole id: a UUIDv7's first digits are its clock, so any prefix
+    // repeats across the plans of a minute and saved files would overwrite
+    // each other.
+    let filename = format!("{id}-{name}");
     Ok(representation(
         headers,
         &a.media_type,

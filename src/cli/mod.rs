@@ -35,29 +35,38 @@ struct Cli {
     command: Command,
 }
 
+// `allow_negative_numbers`: `--omega -0.1` is a value to refuse with its
+// limit, not an unknown flag `-0`.
 #[derive(Subcommand)]
 enum Command {
     /// Built-in example maps.
     #[command(subcommand)]
     Maps(maps::MapsCommand),
     /// Sample points from a density map (dither, stratified, CVT).
+    #[command(allow_negative_numbers = true)]
     Sample(sample::SampleArgs),
     /// Run the HTTP service (plans over REST, OpenAPI at /docs).
+    #[command(allow_negative_numbers = true)]
     Serve(serve::ServeArgs),
     /// Write a plan's needle path as a machine file (DST, PES, EXP, JEF, CSV, SVG).
+    #[command(allow_negative_numbers = true)]
     Export(export::ExportArgs),
     /// Read any DST file and print its statistics; optionally render it to PNG.
     Inspect(inspect::InspectArgs),
     /// Plan stitches from maps or points: plan.json (+ preview PNGs).
+    #[command(allow_negative_numbers = true)]
     Plan(Box<plan::PlanArgs>),
     /// Client of a server's durable jobs (/v1/jobs).
     #[command(subcommand)]
     Jobs(jobs::JobsCommand),
     /// Static equilibrium of the cloth under a table or cube (result.json, PNG).
+    #[command(allow_negative_numbers = true)]
     Simulate(simulate::SimulateArgs),
     /// Measure SCR against ω (and α, β) on the standard map; store the table.
+    #[command(allow_negative_numbers = true)]
     Calibrate(calibrate::CalibrateArgs),
     /// Inverse design: the maps that make a table level or a cube upright.
+    #[command(allow_negative_numbers = true)]
     Optimize(optimize::OptimizeArgs),
 }
 
@@ -85,7 +94,10 @@ impl CliError {
 pub type CliResult = Result<(), CliError>;
 
 pub fn run() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(e),
+    };
     let result = match cli.command {
         Command::Maps(cmd) => maps::run(cmd),
         Command::Sample(args) => sample::run(args),
@@ -105,6 +117,26 @@ pub fn run() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// Help and version as clap prints them; any other argument error as one
+/// line (its first paragraph, which names the argument), exit 2, like the
+/// errors found after parsing.
+fn usage_error(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        e.exit();
+    }
+    let text = e.render().to_string();
+    let first = text.split("\n\n").next().unwrap_or("");
+    let line = first.split_whitespace().collect::<Vec<_>>().join(" ");
+    eprintln!("{line}");
+    ExitCode::from(2)
 }
 
 /// Largest input file read by the CLI.

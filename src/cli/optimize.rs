@@ -156,9 +156,9 @@ pub fn run(a: OptimizeArgs) -> CliResult {
             resume,
         )
         .map_err(|e| match e {
-            OptimizeError::ResumeMethod { .. } | OptimizeError::ResumeDimension { .. } => {
-                CliError::new("--resume", e)
-            }
+            OptimizeError::ResumeMethod { .. }
+            | OptimizeError::ResumeDimension { .. }
+            | OptimizeError::ResumeMismatch { .. } => CliError::new("--resume", e),
             other => CliError::new("--method", other),
         })?
     };

@@ -112,7 +112,8 @@ pub fn run(a: SampleArgs) -> CliResult {
         let arg = match &e {
             SampleError::Points { .. }
             | SampleError::DitherLattice { .. }
-            | SampleError::DitherCount { .. } => "--points",
+            | SampleError::DitherCount { .. }
+            | SampleError::DitherNoDots { .. } => "--points",
             SampleError::EmptyDensity => "--density",
             SampleError::Config { field, .. } => match *field {
                 "max_iterations" => "--iterations",

@@ -368,7 +368,8 @@ pub struct Best {
     pub x: Vec<f64>,
     #[serde(deserialize_with = "objective_values::one")]
     pub f: f64,
-    /// 1-based index of the evaluation (over all runs).
+    /// 1-based index of the evaluation (over all runs); 0 is the start
+    /// point, which `design::optimize` evaluates before the first generation.
     pub evaluation: u64,
 }
 

@@ -62,10 +62,14 @@ pub struct ObjectiveError {
 }
 
 fn err(field: impl Into<String>, message: impl std::fmt::Display) -> ObjectiveError {
-    ObjectiveError {
-        field: field.into(),
-        message: message.to_string(),
-    }
+    let field = field.into();
+    let message = message.to_string();
+    // Library errors lead with their own field (`fabric_mm: …`): say it once.
+    let message = match message.strip_prefix(&format!("{field}: ")) {
+        Some(rest) => rest.to_string(),
+        None => message,
+    };
+    ObjectiveError { field, message }
 }
 
 /// A simulator spec's error under `prefix` (`cloth`, `scenario`): an invalid
@@ -1313,6 +1317,15 @@ impl Problem for DesignProblem {
     }
     fn value_and_gradient(&self, w: &[f64]) -> Option<(f64, Vec<f64>)> {
         self.gradient(w).map(|(f, g, _)| (f, g))
+    }
+    /// SHA-256 of the scenario as JSON, its name left out (a renamed copy
+    /// is the same objective).
+    fn identity(&self) -> String {
+        use sha2::Digest;
+        let mut s = self.scenario.to_json();
+        s["name"] = serde_json::Value::Null;
+        let digest = sha2::Sha256::digest(s.to_string().as_bytes());
+        digest.iter().map(|b| format!("{b:02x}")).collect()
     }
 }
 

@@ -9,7 +9,7 @@
 //! histories are values handed to callbacks.
 
 use super::BoxBounds;
-use super::cmaes::{CmaConfig, CmaError, CmaState, CovarianceModel, Termination};
+use super::cmaes::{Best, CmaConfig, CmaError, CmaState, CovarianceModel, Termination};
 use super::lbfgs::{LbfgsConfig, LbfgsState, LbfgsStop};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -26,6 +26,12 @@ pub trait Problem: Sync {
     /// Value and gradient; None when the evaluation failed or the problem
     /// has no gradient.
     fn value_and_gradient(&self, w: &[f64]) -> Option<(f64, Vec<f64>)>;
+    /// What makes two problems the same one (a digest of the objective):
+    /// a checkpoint records it and a resume with another is refused.
+    /// Empty: not checked.
+    fn identity(&self) -> String {
+        String::new()
+    }
 }
 
 /// Which optimizer.
@@ -106,6 +112,17 @@ pub enum OptimizeError {
     ResumeMethod { found: Method, wanted: Method },
     #[error("resume: the checkpoint has dimension {found}, the problem has {wanted}")]
     ResumeDimension { found: usize, wanted: usize },
+    /// The checkpoint was written by a run with another objective or
+    /// other settings: resuming would mix two runs. Resume with the
+    /// checkpoint's settings, or start afresh.
+    #[error(
+        "resume: the checkpoint was made with {field} = {found}, this run has {wanted}; resume with the same {field} or start afresh"
+    )]
+    ResumeMismatch {
+        field: &'static str,
+        found: String,
+        wanted: String,
+    },
     #[error(transparent)]
     Cma(#[from] CmaError),
 }
@@ -164,9 +181,75 @@ pub struct GenerationRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
     pub method: Method,
+    /// The run it belongs to (absent in checkpoints written before it
+    /// was recorded: those are not checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run: Option<RunKey>,
     pub cma: Option<CmaState>,
     pub lbfgs: Option<LbfgsState>,
     pub history: Vec<GenerationRecord>,
+}
+
+/// What fixes a run's trajectory besides its state: a resume must match.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunKey {
+    /// [`Problem::identity`].
+    pub problem: String,
+    pub seed: u64,
+    pub population: Option<usize>,
+    pub sigma0: f64,
+    pub bound: f64,
+    pub restarts: u32,
+}
+
+impl RunKey {
+    fn of<P: Problem>(config: &OptimizeConfig, problem: &P) -> RunKey {
+        RunKey {
+            problem: problem.identity(),
+            seed: config.seed,
+            population: config.population,
+            sigma0: config.sigma0,
+            bound: config.bound,
+            restarts: config.restarts,
+        }
+    }
+
+    /// The first field where `self` (the checkpoint's) differs from `now`.
+    fn mismatch(&self, now: &RunKey) -> Option<OptimizeError> {
+        let m = |field, found: String, wanted: String| {
+            Some(OptimizeError::ResumeMismatch {
+                field,
+                found,
+                wanted,
+            })
+        };
+        let opt = |p: Option<usize>| p.map_or("the default".to_string(), |p| p.to_string());
+        if self.problem != now.problem {
+            let short = |s: &str| format!("objective {}", &s[..s.len().min(12)]);
+            return m("scenario", short(&self.problem), short(&now.problem));
+        }
+        if self.seed != now.seed {
+            return m("seed", self.seed.to_string(), now.seed.to_string());
+        }
+        if self.population != now.population {
+            return m("population", opt(self.population), opt(now.population));
+        }
+        if self.sigma0 != now.sigma0 {
+            return m("sigma0", self.sigma0.to_string(), now.sigma0.to_string());
+        }
+        if self.bound != now.bound {
+            return m("bound", self.bound.to_string(), now.bound.to_string());
+        }
+        if self.restarts != now.restarts {
+            return m(
+                "restarts",
+                self.restarts.to_string(),
+                now.restarts.to_string(),
+            );
+        }
+        None
+    }
 }
 
 /// How a run ended.
@@ -232,6 +315,13 @@ pub fn optimize<P: Problem>(
             wanted: config.method,
         });
     }
+    if let Some(e) = resume
+        .as_ref()
+        .and_then(|c| c.run.as_ref())
+        .and_then(|k| k.mismatch(&RunKey::of(config, problem)))
+    {
+        return Err(e);
+    }
     match config.method {
         Method::Cmaes => run_cmaes(config, problem, hooks, cancel, resume),
         Method::Adjoint => run_adjoint(config, problem, hooks, cancel, resume),
@@ -273,7 +363,20 @@ fn run_cmaes<P: Problem>(
                 restarts: config.restarts,
                 incpopsize: 2.0,
             };
-            (CmaState::new(&cfg)?, Vec::new())
+            let mut s = CmaState::new(&cfg)?;
+            // The start is a candidate too: when every sample of a short
+            // run is worse than the design it started from, the run
+            // returns that design, not its least bad sample.
+            if !cancel.load(Ordering::Relaxed) {
+                let x = s.favorite();
+                let f = f64_or_inf(problem.value(&x));
+                s.best = Some(Best {
+                    x,
+                    f,
+                    evaluation: 0,
+                });
+            }
+            (s, Vec::new())
         }
     };
     let mut cancelled = false;
@@ -320,6 +423,7 @@ fn run_cmaes<P: Problem>(
         history.push(rec);
         hooks.save(&Checkpoint {
             method: Method::Cmaes,
+            run: Some(RunKey::of(config, problem)),
             cma: Some(state.clone()),
             lbfgs: None,
             history: history.clone(),
@@ -336,6 +440,7 @@ fn run_cmaes<P: Problem>(
         history: history.clone(),
         checkpoint: Checkpoint {
             method: Method::Cmaes,
+            run: Some(RunKey::of(config, problem)),
             cma: Some(state),
             lbfgs: None,
             history,
@@ -405,6 +510,7 @@ fn run_adjoint<P: Problem>(
         history.push(rec);
         hooks.save(&Checkpoint {
             method: Method::Adjoint,
+            run: Some(RunKey::of(config, problem)),
             cma: None,
             lbfgs: Some(state.clone()),
             history: history.clone(),
@@ -426,6 +532,7 @@ fn run_adjoint<P: Problem>(
         history: history.clone(),
         checkpoint: Checkpoint {
             method: Method::Adjoint,
+            run: Some(RunKey::of(config, problem)),
             cma: None,
             lbfgs: Some(state),
             history,
@@ -636,5 +743,119 @@ mod tests {
         };
         let e = optimize(&cfg, &p, &mut Hooks::none(), &AtomicBool::new(false), None).unwrap_err();
         assert!(e.to_string().starts_with("generations"));
+    }
+
+    /// A bowl whose minimum is the start, labelled with an identity.
+    struct StartIsBest(&'static str);
+    impl Problem for StartIsBest {
+        fn dim(&self) -> usize {
+            3
+        }
+        fn initial(&self) -> Vec<f64> {
+            vec![0.1, -0.2, 0.05]
+        }
+        fn value(&self, w: &[f64]) -> f64 {
+            let x0 = self.initial();
+            w.iter().zip(&x0).map(|(v, c)| (v - c).powi(2)).sum()
+        }
+        fn value_and_gradient(&self, _w: &[f64]) -> Option<(f64, Vec<f64>)> {
+            None
+        }
+        fn identity(&self) -> String {
+            self.0.to_string()
+        }
+    }
+
+    #[test]
+    fn a_run_never_returns_worse_than_its_start() {
+        // Every sample of a bowl centred on the start is worse than the
+        // start (f > 0 almost surely); the run must return the start.
+        let p = StartIsBest("bowl");
+        for seed in 0..5 {
+            let cfg = OptimizeConfig {
+                generations: 2,
+                population: Some(2),
+                seed,
+                ..OptimizeConfig::default()
+            };
+            let out =
+                optimize(&cfg, &p, &mut Hooks::none(), &AtomicBool::new(false), None).unwrap();
+            assert_eq!(out.best_value, 0.0, "seed {seed}");
+            assert_eq!(out.best_weights, p.initial(), "seed {seed}");
+            assert!(
+                out.history.iter().all(|r| r.best == 0.0),
+                "{:?}",
+                out.history
+            );
+        }
+    }
+
+    #[test]
+    fn resume_refuses_another_objective_or_other_settings() {
+        let cfg = OptimizeConfig {
+            generations: 4,
+            population: Some(4),
+            seed: 5,
+            ..OptimizeConfig::default()
+        };
+        let mut saved = None;
+        {
+            let mut ck = |c: &Checkpoint| saved = Some(c.clone());
+            let mut hooks = Hooks {
+                progress: None,
+                checkpoint: Some(&mut ck),
+            };
+            optimize(
+                &cfg,
+                &StartIsBest("a"),
+                &mut hooks,
+                &AtomicBool::new(false),
+                None,
+            )
+            .unwrap();
+        }
+        let saved = saved.unwrap();
+        let resume = |cfg: &OptimizeConfig, p: &StartIsBest| {
+            optimize(
+                cfg,
+                p,
+                &mut Hooks::none(),
+                &AtomicBool::new(false),
+                Some(saved.clone()),
+            )
+        };
+        let more = OptimizeConfig {
+            generations: 6,
+            ..cfg.clone()
+        };
+        assert!(resume(&more, &StartIsBest("a")).is_ok());
+        let field = |r: Result<OptimizeOutcome, OptimizeError>| match r {
+            Err(OptimizeError::ResumeMismatch { field, .. }) => field,
+            other => panic!("expected a mismatch, got {other:?}"),
+        };
+        assert_eq!(field(resume(&more, &StartIsBest("b"))), "scenario");
+        let seed = OptimizeConfig {
+            seed: 6,
+            ..more.clone()
+        };
+        assert_eq!(field(resume(&seed, &StartIsBest("a"))), "seed");
+        let pop = OptimizeConfig {
+            population: None,
+            ..more.clone()
+        };
+        assert_eq!(field(resume(&pop, &StartIsBest("a"))), "population");
+        // A checkpoint from before runs were recorded is taken as it is.
+        let old = Checkpoint {
+            run: None,
+            ..saved.clone()
+        };
+        let out = optimize(
+            &seed,
+            &StartIsBest("b"),
+            &mut Hooks::none(),
+            &AtomicBool::new(false),
+            Some(old),
+        );
+        assert!(out.is_ok());
     }
 }

@@ -58,6 +58,13 @@ impl Format {
         Format::Svg,
     ];
 
+    /// A file an embroidery machine runs (DST, PES, EXP, JEF), as against a
+    /// listing or a picture (CSV, SVG). Only those are refused when the
+    /// design breaks a machine limit.
+    pub fn is_machine_file(self) -> bool {
+        !matches!(self, Format::Csv | Format::Svg)
+    }
+
     /// The file extension, without a dot.
     pub fn extension(self) -> &'static str {
         match self {
@@ -410,7 +417,9 @@ fn finish(
     frame: MachineFrame,
     cfg: &ExportConfig,
 ) -> Result<Exported, ExportError> {
-    if !cfg.allow_limit_violations && !report.violations.is_empty() {
+    // CSV and SVG are for looking at a design, a bad one included: only the
+    // files a machine runs are withheld.
+    if format.is_machine_file() && !cfg.allow_limit_violations && !report.violations.is_empty() {
         let n = report.violations.len();
         return Err(ExportError::Refused {
             first: report.violations[0].clone(),

@@ -267,29 +267,36 @@ pub(crate) fn write(events: &[MachineEvent], label: &str) -> Result<Vec<u8>, Str
             1
         };
         let color = PALETTE[block % PALETTE.len()] as u16;
-        if sections > 0 {
-            u16le(&mut out, 0x8003);
+        // A section holds at most 65 535 points: a longer run is written
+        // as consecutive sections of one colour, each starting where the
+        // last ended, so the sewn polyline is unbroken.
+        const MAX_SECTION: usize = u16::MAX as usize;
+        let mut start = 0;
+        loop {
+            let end = (start + MAX_SECTION).min(segs.len());
+            let chunk = &segs[start..end];
+            if sections > 0 {
+                u16le(&mut out, 0x8003);
+            }
+            if last_color != Some(color) {
+                color_log.push((sections, color));
+                last_color = Some(color);
+            }
+            u16le(&mut out, flag);
+            u16le(&mut out, color);
+            u16le(&mut out, chunk.len() as u16);
+            for &(x, y) in chunk {
+                i16le(&mut out, x);
+                i16le(&mut out, y);
+            }
+            sections = sections
+                .checked_add(1)
+                .ok_or("more than 65535 PES segments")?;
+            if end == segs.len() {
+                break;
+            }
+            start = end - 1;
         }
-        if last_color != Some(color) {
-            color_log.push((sections, color));
-            last_color = Some(color);
-        }
-        u16le(&mut out, flag);
-        u16le(&mut out, color);
-        if segs.len() > u16::MAX as usize {
-            return Err(format!(
-                "a run of {} stitches is more than a PES segment holds",
-                segs.len()
-            ));
-        }
-        u16le(&mut out, segs.len() as u16);
-        for (x, y) in segs {
-            i16le(&mut out, x);
-            i16le(&mut out, y);
-        }
-        sections = sections
-            .checked_add(1)
-            .ok_or("more than 65535 PES segments")?;
         i = j;
     }
     u16le(&mut out, color_log.len() as u16);

@@ -77,9 +77,12 @@ impl PlanJob {
             .ok_or_else(|| JobError::invalid("density", "a density map is required"))?;
         let direction = input.files.get("direction").map(Vec::as_slice);
         PlanInputs::decode(density, direction, params, &DecodeLimits::default()).map_err(|e| {
+            // Maps are parts and the fabric a field of the request; every
+            // other field is inside `params`.
             let field = match e.field() {
                 f if f.is_empty() => "params".to_string(),
-                f => f,
+                f if ["density", "direction", "fabric_mm"].contains(&f.as_str()) => f,
+                f => format!("params.{f}"),
             };
             JobError::invalid(field, e)
         })

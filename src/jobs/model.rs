@@ -219,10 +219,18 @@ pub enum JobError {
 
 impl JobError {
     pub fn invalid(field: impl Into<String>, message: impl std::fmt::Display) -> JobError {
-        JobError::Invalid {
-            field: field.into(),
-            message: message.to_string(),
+        let field = field.into();
+        let mut message = message.to_string();
+        // Library messages lead with their own name for the field
+        // (`points: …` for `params.points`): say it once.
+        let last = field.rsplit('.').next().unwrap_or(&field);
+        for lead in [format!("{field}: "), format!("{last}: ")] {
+            if let Some(rest) = message.strip_prefix(&lead) {
+                message = rest.to_string();
+                break;
+            }
         }
+        JobError::Invalid { field, message }
     }
 }
 

@@ -94,6 +94,7 @@ pub struct FabricError {
 
 /// The fabric rectangle a map covers, in millimetres.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FabricSize {
     pub width_mm: f64,
     pub height_mm: f64,

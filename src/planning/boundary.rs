@@ -15,6 +15,9 @@ use robust::{Coord, orient2d};
 pub const MAX_SEGMENTS: usize = 100_000;
 /// Most polylines accepted.
 pub const MAX_POLYLINES: usize = 10_000;
+/// Largest |coordinate| of a boundary point (mm): a kilometre, far past any
+/// hoop, and small enough that the crossing tests cannot overflow.
+pub const MAX_COORDINATE_MM: f64 = 1e6;
 
 /// A boundary that cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -23,6 +26,14 @@ pub enum BoundaryError {
     TooFewPoints { polyline: usize, points: usize },
     #[error("boundaries[{polyline}][{point}]: coordinate {value} is not finite")]
     NotFinite {
+        polyline: usize,
+        point: usize,
+        value: f64,
+    },
+    #[error(
+        "boundaries[{polyline}][{point}]: coordinate {value} mm is outside ±{MAX_COORDINATE_MM} mm"
+    )]
+    OutOfRange {
         polyline: usize,
         point: usize,
         value: f64,
@@ -130,6 +141,13 @@ impl Boundaries {
                 for v in p {
                     if !v.is_finite() {
                         return Err(BoundaryError::NotFinite {
+                            polyline: k,
+                            point: j,
+                            value: *v,
+                        });
+                    }
+                    if v.abs() > MAX_COORDINATE_MM {
+                        return Err(BoundaryError::OutOfRange {
                             polyline: k,
                             point: j,
                             value: *v,
@@ -350,6 +368,24 @@ mod tests {
             Boundaries::new(&[vec![[0.0, 0.0]]]),
             Err(BoundaryError::TooFewPoints { points: 1, .. })
         ));
+        // Far coordinates overflow the crossing tests (a stitch crossed a
+        // ±1e308 line unseen) and drew for ever in the preview.
+        let e = Boundaries::new(&[vec![[1e308, 50.0], [-1e308, 50.0]]])
+            .err()
+            .unwrap();
+        assert!(
+            matches!(
+                e,
+                BoundaryError::OutOfRange {
+                    polyline: 0,
+                    point: 0,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("±1000000 mm"), "{e}");
+        Boundaries::new(&[vec![[-MAX_COORDINATE_MM, 50.0], [MAX_COORDINATE_MM, 50.0]]]).unwrap();
         // A closed square and an open zigzag are fine.
         Boundaries::new(&[
             vec![[1.0, 1.0], [3.0, 1.0], [3.0, 3.0], [1.0, 3.0], [1.0, 1.0]],

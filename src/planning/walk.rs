@@ -11,7 +11,12 @@
 //! * a stitch shorter than `min_stitch_mm` is not sewn: the needle stays,
 //!   the point counts as reached (it is within the shortest stitch);
 //! * a penetration that would put more than `max_penetrations` within
-//!   `hole_radius_mm` of one point is skipped;
+//!   `hole_radius_mm` of one point is skipped; when skipped penetrations
+//!   leave a gap no stitch may span, the thread is trimmed across it;
+//! * lengths and holes are planned `GRID_ROUNDING_MM` inside the limits
+//!   (the longest stitch that much shorter, holes that much wider, lock
+//!   stitches that much longer), so the machine file, which rounds every
+//!   position to 0.1 mm, keeps them too;
 //! * lock stitches (a short back-and-forth on the thread's own line) tie
 //!   the thread in at the start and after each trim and tie it off before
 //!   each trim and at the end.
@@ -19,7 +24,7 @@
 //! Not here: machine frames or file formats (the exporters'), planning.
 
 use super::{EdgeKind, PlanEdge};
-use crate::needle::{MachineLimits, NeedleEvent, NeedleKind};
+use crate::needle::{GRID_ROUNDING_MM, MachineLimits, NeedleEvent, NeedleKind};
 use std::collections::HashMap;
 
 /// What the walk had to do to respect the limits.
@@ -109,6 +114,10 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 
 struct Emitter {
     lim: MachineLimits,
+    /// The longest stitch sewn: `max_stitch_mm` less the machine grid's
+    /// rounding, so that no stitch is longer than the limit once the file
+    /// rounds both of its ends to 0.1 mm.
+    max_len: f64,
     lock_len: f64,
     events: Vec<NeedleEvent>,
     cur: [f64; 2],
@@ -122,14 +131,21 @@ struct Emitter {
 
 impl Emitter {
     fn new(lim: MachineLimits, start: [f64; 2]) -> Emitter {
+        let max_len = (lim.max_stitch_mm - GRID_ROUNDING_MM)
+            .max(lim.min_stitch_mm)
+            .max(f64::MIN_POSITIVE);
         let mut e = Emitter {
             lim,
-            lock_len: lim.min_stitch_mm.max(0.5).min(lim.max_stitch_mm),
+            max_len,
+            // Long enough to stay over the shortest stitch once rounded.
+            lock_len: (lim.min_stitch_mm.max(0.5) + GRID_ROUNDING_MM).min(max_len),
             events: vec![NeedleEvent::jump(start[0], start[1])],
             cur: start,
             last_dir: None,
             tie_in_due: true,
-            holes: Holes::new(lim.hole_radius_mm, lim.max_penetrations),
+            // Counted over the radius plus the grid's rounding: two
+            // penetrations that round into one hole are counted together.
+            holes: Holes::new(lim.hole_radius_mm + GRID_ROUNDING_MM, lim.max_penetrations),
             buf: Vec::new(),
             report: WalkReport::default(),
         };
@@ -163,16 +179,16 @@ impl Emitter {
             return;
         }
         let u = [(q[0] - self.cur[0]) / d, (q[1] - self.cur[1]) / d];
-        if self.tie_in_due {
-            self.tie_in_due = false;
-            self.lock(u);
-        }
-        let parts = (d / self.lim.max_stitch_mm).ceil().max(1.0) as usize;
+        let parts = (d / self.max_len).ceil().max(1.0) as usize;
         if parts > 1 {
             self.report.split_long += 1;
         }
         let from = self.cur;
         for k in 1..=parts {
+            if self.tie_in_due {
+                self.tie_in_due = false;
+                self.lock(u);
+            }
             let t = k as f64 / parts as f64;
             // The last piece lands exactly on the point (from + (q − from)
             // need not round to q).
@@ -186,11 +202,18 @@ impl Emitter {
             };
             // A skipped penetration leaves the needle where it was; the
             // next piece then spans both, so re-split if needed.
-            if dist(self.cur, p) > self.lim.max_stitch_mm {
+            if dist(self.cur, p) > self.max_len {
                 let mid = [(self.cur[0] + p[0]) / 2.0, (self.cur[1] + p[1]) / 2.0];
                 if self.penetrate(mid) {
                     self.cur = mid;
                 }
+            }
+            if dist(self.cur, p) > self.max_len {
+                // Holes full on the way: no stitch may span the gap, so the
+                // thread is cut and the needle jumps it (tied in again
+                // before the next piece).
+                self.trim_to(p);
+                continue;
             }
             if self.penetrate(p) {
                 self.cur = p;
@@ -209,7 +232,7 @@ impl Emitter {
         self.tie_off();
         self.report.trims += 1;
         let d = dist(self.cur, q);
-        let parts = (d / self.lim.max_stitch_mm).ceil().max(1.0) as usize;
+        let parts = (d / self.max_len).ceil().max(1.0) as usize;
         let from = self.cur;
         for k in 1..=parts {
             let t = k as f64 / parts as f64;
@@ -421,5 +444,56 @@ mod tests {
             .count();
         assert!(at_hub <= 5, "{at_hub}");
         assert!(rep.skipped_for_hole_cap > 0);
+    }
+
+    #[test]
+    fn full_holes_never_leave_a_stitch_over_the_limit_even_once_rounded() {
+        // 1 mm spacing with 5 mm holes of at most 8: nearly every
+        // penetration is refused (the service once answered a 72.9 mm
+        // "stitch" for this). Checked on the 0.1 mm grid at three offsets,
+        // by brute force.
+        let mut pts = Vec::new();
+        for j in 0..20 {
+            for i in 0..20 {
+                let x = if j % 2 == 0 { i } else { 19 - i };
+                pts.push([5.0 + x as f64, 5.0 + j as f64]);
+            }
+        }
+        let order: Vec<usize> = (0..pts.len()).collect();
+        let edges: Vec<PlanEdge> = (1..pts.len()).map(|k| e(k - 1, k)).collect();
+        let lim = MachineLimits {
+            max_stitch_mm: 3.0,
+            min_stitch_mm: 0.5,
+            hole_radius_mm: 5.0,
+            max_penetrations: 8,
+            ..Default::default()
+        };
+        let (ev, rep) = walk_path(&pts, &order, &edges, &lim);
+        assert!(rep.skipped_for_hole_cap > 100, "{rep:?}");
+        for off in [[0.0, 0.0], [0.05, 0.05], [0.033, 0.071]] {
+            let r = |v: f64, o: f64| ((v + o) * 10.0).round() / 10.0;
+            let g: Vec<(NeedleKind, [f64; 2])> = ev
+                .iter()
+                .map(|e| (e.kind, [r(e.x, off[0]), r(e.y, off[1])]))
+                .collect();
+            for w in g.windows(2) {
+                if w[0].0 == NeedleKind::Stitch && w[1].0 == NeedleKind::Stitch {
+                    let d = dist(w[0].1, w[1].1);
+                    assert!(d <= lim.max_stitch_mm + 1e-9, "{w:?}: {d}");
+                }
+            }
+            let holes: Vec<[f64; 2]> = g
+                .iter()
+                .filter(|(k, _)| *k == NeedleKind::Stitch)
+                .map(|(_, p)| *p)
+                .collect();
+            for c in &holes {
+                let n = holes
+                    .iter()
+                    .filter(|p| dist(**p, *c) <= lim.hole_radius_mm + 1e-9)
+                    .count();
+                assert!(n <= lim.max_penetrations as usize, "{n} at {c:?}");
+            }
+        }
     }
 }

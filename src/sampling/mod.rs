@@ -197,6 +197,13 @@ pub enum SampleError {
         "points: dithering cannot produce {requested} points within 1 % on this map; the nearest lattice gives {nearest}; ask for {nearest}, or use cvt, which lands on any count"
     )]
     DitherCount { requested: usize, nearest: usize },
+    /// Every lattice tried came out without a dot: a fabric so thin that
+    /// the lattice is one pixel across loses the diffused error off its
+    /// edge. Stratified and CVT sampling do not depend on it.
+    #[error(
+        "points: dithering places none of the {requested} points on this map and fabric (its lattice is too thin to diffuse into); use stratified or cvt"
+    )]
+    DitherNoDots { requested: usize },
     #[error("sampling was cancelled")]
     Cancelled,
     #[error("geometry: {0}")]
@@ -313,6 +320,9 @@ pub fn sample(
                     max: dither::MAX_DITHER_PIXELS,
                 }
             })?;
+            if pts.is_empty() {
+                return Err(SampleError::DitherNoDots { requested: n });
+            }
             if !count_is_close(pts.len(), n) {
                 return Err(SampleError::DitherCount {
                     requested: n,

@@ -208,11 +208,13 @@ fn best_for_subgrid(
     let per_cell = (inflation as f64 * g as f64).powi(2) * mean;
     let cells = n as f64 / per_cell;
     let cx_est = (cells * aspect).sqrt();
-    let lo = ((cx_est * shape.columns.0).floor() as usize).max(1);
+    // Both ends clamped: on a fabric of extreme aspect (1 × 2 000 mm) the
+    // estimate for the long side alone passes the cap.
+    let lo = ((cx_est * shape.columns.0).floor() as usize).clamp(1, MAX_CELLS_PER_SIDE);
     let hi = ((cx_est * shape.columns.1).ceil() as usize + 1).clamp(lo, MAX_CELLS_PER_SIDE);
     let rows_of = |columns: usize| {
         let r_est = columns as f64 / aspect;
-        let r_lo = ((r_est * shape.rows.0).floor() as usize).max(1);
+        let r_lo = ((r_est * shape.rows.0).floor() as usize).clamp(1, MAX_CELLS_PER_SIDE);
         let r_hi = ((r_est * shape.rows.1).ceil() as usize).clamp(r_lo, MAX_CELLS_PER_SIDE);
         r_lo..=r_hi
     };

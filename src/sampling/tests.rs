@@ -668,3 +668,46 @@ fn stratified_small_counts_follow_the_density() {
         }
     }
 }
+
+#[test]
+fn samplers_land_on_fabrics_of_extreme_aspect() {
+    // A 1 × 2 000 mm strip wants more stratified rows than the cell grid
+    // holds (this used to panic in the layout search); the mirror too.
+    for (w, h, n) in [
+        (1.0, 2000.0, 10),
+        (2000.0, 1.0, 10),
+        (0.5, 300.0, 1000),
+        (10000.0, 1.0, 1000),
+    ] {
+        let fabric = FabricSize::new(w, h).unwrap();
+        let map = example("flat", 64, fabric);
+        for method in [SamplingMethod::Stratified, SamplingMethod::Cvt] {
+            let out = run(&map, &cfg(method, n));
+            assert_within_one_percent(out.points.len(), n);
+            for p in &out.points {
+                assert!(
+                    p[0] > 0.0 && p[0] < w && p[1] > 0.0 && p[1] < h,
+                    "{method:?} {w}x{h}: {p:?}"
+                );
+            }
+        }
+        // Dither may not reach every count here, but it never proposes
+        // a count outside 1..=N_max (it used to say "ask for 0").
+        let dithered = sample(
+            &map,
+            &cfg(SamplingMethod::Dither, n),
+            &|_| {},
+            &AtomicBool::new(false),
+        );
+        match dithered {
+            Ok(out) => assert_within_one_percent(out.points.len(), n),
+            Err(e) => {
+                let m = e.to_string();
+                assert!(
+                    !m.contains("ask for 0") && m.starts_with("points: "),
+                    "{w}x{h}: {m}"
+                );
+            }
+        }
+    }
+}

@@ -347,6 +347,14 @@ pub enum SimError {
         tol: f64,
         reason: String,
     },
+    #[error(
+        "{solver:?} solver: the body came to rest through the cloth (its centre {depth_m:.3} m below the sheet beneath it, tilted {tilt_deg:.1}°): the cloth is too soft to carry it on this path; stiffen it (a larger k_base or k_map) or try the stepping solver"
+    )]
+    ThroughCloth {
+        solver: SolverKind,
+        depth_m: f64,
+        tilt_deg: f64,
+    },
     #[error("linear algebra: {0}")]
     Factorization(String),
     #[error("cancelled")]
@@ -500,7 +508,60 @@ pub fn simulate_with_stiffness(
         }
         SolverKind::Stepping => stepping::run(&model, k, &input.solver.stepping, input.cancel)?,
     };
-    Ok(make_result(&model, k, &input.scenario, &sol))
+    let result = make_result(&model, k, &input.scenario, &sol);
+    check_above_cloth(&result)?;
+    Ok(result)
+}
+
+/// Refuse a rest where the body's centre of mass hangs below the cloth
+/// beneath it. The cloth touches the body only at its contact points (the
+/// legs' tips, the cube's faces at the vertices), so on cloth too soft to
+/// carry it a solve can end with the body through the sheet: a minimum of
+/// the model, and no state a real cloth reaches.
+fn check_above_cloth(r: &SimResult) -> Result<(), SimError> {
+    let Some(b) = &r.body else { return Ok(()) };
+    let Some(z) = cloth_height_under(r.lattice, &r.positions, [b.center[0], b.center[1]]) else {
+        return Ok(());
+    };
+    if b.center[2] < z {
+        return Err(SimError::ThroughCloth {
+            solver: r.solver,
+            depth_m: z - b.center[2],
+            tilt_deg: b.tilt_deg,
+        });
+    }
+    Ok(())
+}
+
+/// Height of the deformed cloth under (x, y): the highest lattice
+/// triangle whose horizontal projection holds the point (a folded sheet
+/// has several); None where no triangle does.
+fn cloth_height_under(n: usize, x: &[[f64; 3]], p: [f64; 2]) -> Option<f64> {
+    if n < 2 || x.len() != n * n {
+        return None;
+    }
+    let mut best: Option<f64> = None;
+    let mut tri = |a: [f64; 3], b: [f64; 3], c: [f64; 3]| {
+        let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+        if det.abs() < f64::MIN_POSITIVE {
+            return;
+        }
+        let u = ((p[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (p[1] - a[1])) / det;
+        let v = ((b[0] - a[0]) * (p[1] - a[1]) - (p[0] - a[0]) * (b[1] - a[1])) / det;
+        if u >= 0.0 && v >= 0.0 && u + v <= 1.0 {
+            let z = a[2] + u * (b[2] - a[2]) + v * (c[2] - a[2]);
+            best = Some(best.map_or(z, |h: f64| h.max(z)));
+        }
+    };
+    for j in 0..n - 1 {
+        for i in 0..n - 1 {
+            let (p00, p10) = (x[j * n + i], x[j * n + i + 1]);
+            let (p01, p11) = (x[(j + 1) * n + i], x[(j + 1) * n + i + 1]);
+            tri(p00, p10, p11);
+            tri(p00, p11, p01);
+        }
+    }
+    best
 }
 
 /// dJ/dk per spring at the equilibrium `result` (computed with stiffness

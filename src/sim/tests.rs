@@ -1156,3 +1156,51 @@ fn cube_on_soft_maps_comes_to_a_stable_rest() {
     // reached by stepping off a symmetric saddle, and result.json says so.
     assert!(r.saddles_left >= 1, "saddles left: {}", r.saddles_left);
 }
+
+#[test]
+fn cloth_height_under_interpolates_the_deformed_sheet() {
+    // A 4 × 4 sheet, sheared in-plane and lifted onto the plane
+    // z = 0.1 + 0.2x − 0.3y: every triangle lies in that plane, so the
+    // height under any point of the sheet is the plane's.
+    let n = 4;
+    let plane = |x: f64, y: f64| 0.1 + 0.2 * x - 0.3 * y;
+    let x: Vec<[f64; 3]> = (0..n * n)
+        .map(|k| {
+            let (i, j) = ((k % n) as f64 / 3.0, (k / n) as f64 / 3.0);
+            let (px, py) = (i + 0.2 * j, j);
+            [px, py, plane(px, py)]
+        })
+        .collect();
+    for p in [[0.5, 0.5], [0.21, 0.9], [1.1, 0.95], [0.01, 0.0]] {
+        let z = cloth_height_under(n, &x, p).unwrap();
+        assert!((z - plane(p[0], p[1])).abs() < 1e-12, "{p:?}: {z}");
+    }
+    // Off the sheared sheet (left of its slanted edge, or beyond it).
+    assert_eq!(cloth_height_under(n, &x, [0.05, 0.9]), None);
+    assert_eq!(cloth_height_under(n, &x, [2.0, 0.5]), None);
+}
+
+#[test]
+fn a_table_through_soft_cloth_is_an_error_not_a_rest() {
+    // On k_b = 3 N/m Newton's path used to end with the table upside down
+    // under the sheet (tilt ≈ 120°, its centre ≈ 0.16 m below the cloth;
+    // the time-stepping reference rests at ≈ 14° in a bag of cloth).
+    let mut input = SimInput::new(Scenario::table());
+    input.cloth.k_base = 3.0;
+    match simulate(&input) {
+        Err(SimError::ThroughCloth { depth_m, .. }) => assert!(depth_m > 0.0, "{depth_m}"),
+        Ok(r) => {
+            // A rest Newton finds must be above the sheet.
+            let b = r.body.unwrap();
+            let z = cloth_height_under(r.lattice, &r.positions, [b.center[0], b.center[1]]);
+            assert!(z.is_none_or(|z| b.center[2] >= z), "{b:?} under {z:?}");
+            assert!(b.tilt_deg < 90.0, "{b:?}");
+        }
+        Err(e) => panic!("{e}"),
+    }
+    // Every rest the default cloth reaches is above it.
+    let r = simulate(&SimInput::new(Scenario::table())).unwrap();
+    let b = r.body.unwrap();
+    let z = cloth_height_under(r.lattice, &r.positions, [b.center[0], b.center[1]]).unwrap();
+    assert!(b.center[2] > z + 0.05, "{} over {z}", b.center[2]);
+}

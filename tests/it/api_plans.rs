@@ -274,6 +274,24 @@ async fn absurd_point_counts_are_422() {
     )
     .await;
     assert_eq!(p["limit"], "1..=50000");
+    // Zero names this server's range too, not the library's.
+    let p = invalid(
+        post_form(&app, small_form(json!({"points": 0}))).await,
+        "params.points",
+    )
+    .await;
+    assert_eq!(p["limit"], "1..=50000");
+    // Unknown fields inside the fabric are refused like any other.
+    let p = invalid(
+        post_json(
+            &app,
+            json!({"density_example": "flat", "params": {"points": 50, "fabric_mm": {"width_mm": 50, "height_mm": 50, "x": 1}}}),
+        )
+        .await,
+        "params.fabric_mm.x",
+    )
+    .await;
+    assert_eq!(p["code"], "unknown_field");
     still_up(&app).await;
     app.stop().await;
 }
@@ -764,9 +782,14 @@ async fn multipart_plan_serves_every_representation() {
         assert_eq!(media(&r), mt, "{href}");
         let name = href.rsplit('/').next().unwrap();
         let cd = r.headers()["content-disposition"].to_str().unwrap();
-        assert!(
-            cd.starts_with("attachment; filename=\"") && cd.ends_with(&format!("{name}\"")),
-            "{cd}"
+        // The whole id: its leading digits are a clock shared by the plans
+        // of a minute.
+        assert_eq!(
+            cd,
+            format!(
+                "attachment; filename=\"{}-{name}\"",
+                v["id"].as_str().unwrap()
+            ),
         );
         let cc = r.headers()["cache-control"].to_str().unwrap();
         assert!(cc.contains("immutable") && cc.contains("max-age="), "{cc}");

@@ -128,6 +128,13 @@ fn simulate_bad_input_exits_2() {
     cli_err(dir.path(), &with(&["--k-base", "NaN"]), "--k-base");
     cli_err(dir.path(), &with(&["--k-base=-5"]), "--k-base");
     cli_err(dir.path(), &with(&["--omega", "2"]), "--omega");
+    // A negative value after a space is a value to refuse with its limit,
+    // not an unknown flag `-0`.
+    for (arg, v) in [("--omega", "-0.1"), ("--k-base", "-5"), ("--lattice", "-5")] {
+        let e = cli_err(dir.path(), &with(&[arg, v]), arg);
+        assert!(!e.contains("unexpected argument"), "{e}");
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+    }
     // Maps of the wrong kind.
     cli_err(dir.path(), &with(&["--direction", "d.png"]), "--direction");
     cli_err(dir.path(), &with(&["--density", "n.png"]), "--density");

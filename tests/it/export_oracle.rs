@@ -436,6 +436,30 @@ fn oracle_reads_a_large_rows_path_in_every_format() {
 }
 
 #[test]
+fn oracle_reads_a_run_longer_than_a_pes_section_in_every_format() {
+    // 72 800 stitches in one run: more than a PES section's 65 535 points
+    // (PES used to refuse it); rows 0.128 mm apart keep it in the hoop.
+    let mut ev = vec![];
+    for r in 0..700 {
+        let y = 5.0 + 0.128 * r as f64;
+        for i in 0..104 {
+            let i = if r % 2 == 0 { i } else { 103 - i };
+            ev.push(NeedleEvent::stitch(5.0 + 0.85 * i as f64, y));
+        }
+    }
+    let cfg = ExportConfig {
+        placement: export::Placement::CentreFabric {
+            width_mm: 100.0,
+            height_mm: 100.0,
+        },
+        // Rows this close put more than 8 penetrations in one hole.
+        allow_limit_violations: true,
+        ..Default::default()
+    };
+    check_formats("pes-sections", &ev, &cfg);
+}
+
+#[test]
 fn oracle_reads_circles_with_jumps_and_a_trim() {
     check_formats("circles", &circles_path(), &ExportConfig::default());
 }

@@ -302,6 +302,14 @@ async fn request_errors_name_the_field_path() {
         (plan(json!({"points": -1})), "params.points"),
         (plan(json!({"points": 100, "bogus": 1})), "params.bogus"),
         (plan(json!({"seed": "seven"})), "params.seed"),
+        // Checked after reading (values in range, not types): inside
+        // `params` too, and the detail does not say the name twice.
+        (plan(json!({"points": 0})), "params.points"),
+        (plan(json!({"points": 100, "omega": 2.0})), "params.omega"),
+        (
+            plan(json!({"points": 100, "boundaries": [[[1e308, 5.0], [0.0, 5.0]]]})),
+            "params.boundaries[0][0]",
+        ),
         (
             json!({"kind": "plan", "density_example": "gradient", "example_size": "big"}),
             "example_size",
@@ -351,6 +359,8 @@ async fn request_errors_name_the_field_path() {
             "{body}: {detail}"
         );
         assert!(!detail.contains(&format!("{field}: {field}")), "{detail}");
+        let last = field.rsplit('.').next().unwrap();
+        assert!(!detail.contains(&format!("{last}: {last}")), "{detail}");
     }
     // The list cursor is a job id: anything else is refused, not answered
     // with an arbitrary page; the hyphenated spelling of an id is one.
