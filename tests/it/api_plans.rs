@@ -1197,6 +1197,7 @@ async fn plan_job_and_sync_plan_agree() {
         .await
         .unwrap();
     let p = problem(r, 422).await;
-    assert_eq!(p["field"], "radius_mm", "{p}");
+    // The path in the job's body: the value sits inside `params`.
+    assert_eq!(p["field"], "params.radius_mm", "{p}");
     app.stop().await;
 }
