@@ -50,7 +50,9 @@ pub struct OptimizeArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     out: PathBuf,
-    /// Continue the run whose checkpoint.json is in this directory.
+    /// Continue the run whose checkpoint.json is in this directory (with
+    /// the same scenario, --method, --seed and --population; another is
+    /// refused, not mixed in).
     #[arg(long)]
     resume: Option<PathBuf>,
 }

@@ -132,6 +132,20 @@ fn resume_continues_to_the_same_result() {
         dir.path(),
         &c.iter().map(String::as_str).collect::<Vec<_>>(),
     );
+    // Another seed would mix two runs: refused before any simulation.
+    let mut d: Vec<String> = args("7", "other");
+    d.extend([
+        "--resume".to_string(),
+        "part".to_string(),
+        "--seed".into(),
+        "9".into(),
+    ]);
+    let e = cli_err(
+        dir.path(),
+        &d.iter().map(String::as_str).collect::<Vec<_>>(),
+        "--resume",
+    );
+    assert!(e.contains("seed = 1") && e.contains("9"), "{e}");
     let full = read_json(&dir.path().join("full/result.json"));
     let part = read_json(&dir.path().join("part/result.json"));
     assert_eq!(full["weights"], part["weights"]);
