@@ -70,6 +70,17 @@ pub fn from_value<T: DeserializeOwned>(v: serde_json::Value) -> Result<T, FieldE
     serde_path_to_error::deserialize(v).map_err(FieldError::of)
 }
 
+/// `message` without a leading `name: ` for the first of `names` it
+/// starts with: library messages lead with their own field (`points: …`),
+/// and an error that already names the field would say it twice.
+pub fn say_once(names: &[&str], message: impl std::fmt::Display) -> String {
+    let message = message.to_string();
+    names
+        .iter()
+        .find_map(|name| message.strip_prefix(&format!("{name}: ")))
+        .map_or_else(|| message.clone(), str::to_string)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

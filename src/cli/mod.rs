@@ -80,13 +80,9 @@ pub struct CliError {
 impl CliError {
     pub fn new(arg: impl Into<String>, message: impl std::fmt::Display) -> Self {
         let arg = arg.into();
-        let mut message = message.to_string();
-        // The library's messages lead with their field (`points: …`); under
-        // the flag of the same name (`--points`) it would be said twice.
+        // Under the flag of the field's name (`--points`, `points: …`).
         let field = arg.trim_start_matches('-').replace('-', "_");
-        if let Some(rest) = message.strip_prefix(&format!("{field}: ")) {
-            message = rest.to_string();
-        }
+        let message = anistitch::fields::say_once(&[&field], message);
         CliError { arg, message }
     }
 }

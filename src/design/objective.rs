@@ -63,12 +63,7 @@ pub struct ObjectiveError {
 
 fn err(field: impl Into<String>, message: impl std::fmt::Display) -> ObjectiveError {
     let field = field.into();
-    let message = message.to_string();
-    // Library errors lead with their own field (`fabric_mm: …`): say it once.
-    let message = match message.strip_prefix(&format!("{field}: ")) {
-        Some(rest) => rest.to_string(),
-        None => message,
-    };
+    let message = crate::fields::say_once(&[&field], message);
     ObjectiveError { field, message }
 }
 

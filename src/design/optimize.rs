@@ -217,38 +217,37 @@ impl RunKey {
 
     /// The first field where `self` (the checkpoint's) differs from `now`.
     fn mismatch(&self, now: &RunKey) -> Option<OptimizeError> {
-        let m = |field, found: String, wanted: String| {
-            Some(OptimizeError::ResumeMismatch {
-                field,
-                found,
-                wanted,
-            })
-        };
-        let opt = |p: Option<usize>| p.map_or("the default".to_string(), |p| p.to_string());
         if self.problem != now.problem {
-            let short = |s: &str| format!("objective {}", &s[..s.len().min(12)]);
-            return m("scenario", short(&self.problem), short(&now.problem));
+            let objective = |s: &str| format!("objective {}", &s[..s.len().min(12)]);
+            return Some(OptimizeError::ResumeMismatch {
+                field: "scenario",
+                found: objective(&self.problem),
+                wanted: objective(&now.problem),
+            });
         }
-        if self.seed != now.seed {
-            return m("seed", self.seed.to_string(), now.seed.to_string());
-        }
-        if self.population != now.population {
-            return m("population", opt(self.population), opt(now.population));
-        }
-        if self.sigma0 != now.sigma0 {
-            return m("sigma0", self.sigma0.to_string(), now.sigma0.to_string());
-        }
-        if self.bound != now.bound {
-            return m("bound", self.bound.to_string(), now.bound.to_string());
-        }
-        if self.restarts != now.restarts {
-            return m(
+        let population = |p: Option<usize>| p.map_or("the default".to_string(), |p| p.to_string());
+        [
+            ("seed", self.seed.to_string(), now.seed.to_string()),
+            (
+                "population",
+                population(self.population),
+                population(now.population),
+            ),
+            ("sigma0", self.sigma0.to_string(), now.sigma0.to_string()),
+            ("bound", self.bound.to_string(), now.bound.to_string()),
+            (
                 "restarts",
                 self.restarts.to_string(),
                 now.restarts.to_string(),
-            );
-        }
-        None
+            ),
+        ]
+        .into_iter()
+        .find(|(_, found, wanted)| found != wanted)
+        .map(|(field, found, wanted)| OptimizeError::ResumeMismatch {
+            field,
+            found,
+            wanted,
+        })
     }
 }
 
@@ -315,22 +314,25 @@ pub fn optimize<P: Problem>(
             wanted: config.method,
         });
     }
+    // Hashing the objective once: every checkpoint carries the key.
+    let run = RunKey::of(config, problem);
     if let Some(e) = resume
         .as_ref()
         .and_then(|c| c.run.as_ref())
-        .and_then(|k| k.mismatch(&RunKey::of(config, problem)))
+        .and_then(|k| k.mismatch(&run))
     {
         return Err(e);
     }
     match config.method {
-        Method::Cmaes => run_cmaes(config, problem, hooks, cancel, resume),
-        Method::Adjoint => run_adjoint(config, problem, hooks, cancel, resume),
+        Method::Cmaes => run_cmaes(config, problem, &run, hooks, cancel, resume),
+        Method::Adjoint => run_adjoint(config, problem, &run, hooks, cancel, resume),
     }
 }
 
 fn run_cmaes<P: Problem>(
     config: &OptimizeConfig,
     problem: &P,
+    run: &RunKey,
     hooks: &mut Hooks,
     cancel: &AtomicBool,
     resume: Option<Checkpoint>,
@@ -423,7 +425,7 @@ fn run_cmaes<P: Problem>(
         history.push(rec);
         hooks.save(&Checkpoint {
             method: Method::Cmaes,
-            run: Some(RunKey::of(config, problem)),
+            run: Some(run.clone()),
             cma: Some(state.clone()),
             lbfgs: None,
             history: history.clone(),
@@ -440,7 +442,7 @@ fn run_cmaes<P: Problem>(
         history: history.clone(),
         checkpoint: Checkpoint {
             method: Method::Cmaes,
-            run: Some(RunKey::of(config, problem)),
+            run: Some(run.clone()),
             cma: Some(state),
             lbfgs: None,
             history,
@@ -453,6 +455,7 @@ fn run_cmaes<P: Problem>(
 fn run_adjoint<P: Problem>(
     config: &OptimizeConfig,
     problem: &P,
+    run: &RunKey,
     hooks: &mut Hooks,
     cancel: &AtomicBool,
     resume: Option<Checkpoint>,
@@ -510,7 +513,7 @@ fn run_adjoint<P: Problem>(
         history.push(rec);
         hooks.save(&Checkpoint {
             method: Method::Adjoint,
-            run: Some(RunKey::of(config, problem)),
+            run: Some(run.clone()),
             cma: None,
             lbfgs: Some(state.clone()),
             history: history.clone(),
@@ -532,7 +535,7 @@ fn run_adjoint<P: Problem>(
         history: history.clone(),
         checkpoint: Checkpoint {
             method: Method::Adjoint,
-            run: Some(RunKey::of(config, problem)),
+            run: Some(run.clone()),
             cma: None,
             lbfgs: Some(state),
             history,

@@ -220,16 +220,9 @@ pub enum JobError {
 impl JobError {
     pub fn invalid(field: impl Into<String>, message: impl std::fmt::Display) -> JobError {
         let field = field.into();
-        let mut message = message.to_string();
-        // Library messages lead with their own name for the field
-        // (`points: …` for `params.points`): say it once.
+        // The library names `params.points` as `points`.
         let last = field.rsplit('.').next().unwrap_or(&field);
-        for lead in [format!("{field}: "), format!("{last}: ")] {
-            if let Some(rest) = message.strip_prefix(&lead) {
-                message = rest.to_string();
-                break;
-            }
-        }
+        let message = crate::fields::say_once(&[&field, last], message);
         JobError::Invalid { field, message }
     }
 }
