@@ -70,6 +70,18 @@ pub fn from_value<T: DeserializeOwned>(v: serde_json::Value) -> Result<T, FieldE
     serde_path_to_error::deserialize(v).map_err(FieldError::of)
 }
 
+/// A number as an error message shows it: as Rust's `Display` when it is
+/// of an everyday size, in exponent form when very large or very small
+/// (`Display` writes 1e300 with 301 digits).
+pub fn number(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && a != 0.0 && !(1e-4..1e16).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// `message` without a leading `name: ` for the first of `names` it
 /// starts with: library messages lead with their own field (`points: …`),
 /// and an error that already names the field would say it twice.
@@ -105,6 +117,16 @@ mod tests {
 
     fn path_of(v: serde_json::Value) -> String {
         from_value::<Outer>(v).unwrap_err().path
+    }
+
+    #[test]
+    fn numbers_are_short_at_any_magnitude() {
+        assert_eq!(number(1e300), "1e300");
+        assert_eq!(number(-2.5e-9), "-2.5e-9");
+        assert_eq!(number(12.5), "12.5");
+        assert_eq!(number(0.0), "0");
+        assert_eq!(number(f64::NAN), "NaN");
+        assert_eq!(number(f64::INFINITY), "inf");
     }
 
     #[test]

@@ -106,6 +106,8 @@ pub struct LimitError {
     pub min: f64,
     pub max: f64,
     pub max_excluded: bool,
+    /// Why the range is what it is, when that is not plain.
+    pub why: Option<&'static str>,
 }
 
 impl LimitError {
@@ -128,6 +130,9 @@ impl std::fmt::Display for LimitError {
         if self.max_excluded {
             write!(f, " (it must be below max_stitch_mm)")?;
         }
+        if let Some(why) = self.why {
+            write!(f, " ({why})")?;
+        }
         Ok(())
     }
 }
@@ -147,6 +152,7 @@ impl MachineLimits {
                     min,
                     max,
                     max_excluded: false,
+                    why: None,
                 })
             }
         };
@@ -159,6 +165,7 @@ impl MachineLimits {
                 min: 0.0,
                 max: self.max_stitch_mm,
                 max_excluded: true,
+                why: None,
             });
         }
         check(
@@ -170,6 +177,32 @@ impl MachineLimits {
         check("hole_radius_mm", self.hole_radius_mm, 0.0, 5.0)?;
         check("hoop_width_mm", self.hoop_width_mm, 10.0, 2000.0)?;
         check("hoop_height_mm", self.hoop_height_mm, 10.0, 2000.0)?;
+        Ok(())
+    }
+
+    /// [`validate`](Self::validate), and that a needle path can be planned
+    /// to keep these limits in a machine file: any move longer than the
+    /// longest stitch must split into stitches no shorter than the
+    /// shortest, each planned [`GRID_ROUNDING_MM`] inside its limit, so
+    /// `min_stitch_mm + r <= (max_stitch_mm - r) / 2`.
+    pub fn validate_for_planning(&self) -> Result<(), LimitError> {
+        self.validate()?;
+        let max_min = ((self.max_stitch_mm - 3.0 * GRID_ROUNDING_MM) / 2.0).max(0.0);
+        if self.min_stitch_mm > 0.0 && self.min_stitch_mm > max_min {
+            return Err(LimitError {
+                field: "min_stitch_mm",
+                value: self.min_stitch_mm,
+                min: 0.0,
+                // Shown to 0.01 mm, rounded down so the range shown is safe.
+                max: (max_min * 100.0).floor() / 100.0,
+                max_excluded: false,
+                why: Some(
+                    "a move longer than max_stitch_mm is split in stitches that must each stay \
+                     over min_stitch_mm once rounded to the machine's 0.1 mm grid: \
+                     max_stitch_mm must be at least 2 × min_stitch_mm + 0.43 mm",
+                ),
+            });
+        }
         Ok(())
     }
 }

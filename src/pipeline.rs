@@ -304,6 +304,26 @@ pub fn plan_points(
     params.validate()?;
     let fabric = params.fabric_mm;
     planning::check_points(&points, &fabric)?;
+    if direction.is_none() {
+        // Both read the direction map; without one every point is
+        // isotropic, so neither could mean anything.
+        if params.omega_from_blue {
+            return Err(PlanError::Invalid {
+                field: "omega_from_blue",
+                message: "reads ω from the direction map's blue channel, but no direction map \
+                          was given; give a direction map or leave omega_from_blue out"
+                    .to_string(),
+            });
+        }
+        if params.target_scr.is_some() {
+            return Err(PlanError::Invalid {
+                field: "target_scr",
+                message: "SCR counts stitches against the direction map, but no direction map \
+                          was given; give a direction map or leave target_scr out"
+                    .to_string(),
+            });
+        }
+    }
     let (plan, omega) = match params.target_scr {
         Some(target) => choose_omega(&points, &fabric, direction, &params, target, cancel)?,
         None => {

@@ -67,15 +67,9 @@ impl MachineArgs {
             hoop_height_mm,
             ..Default::default()
         };
-        limits.validate().map_err(|e| {
-            let arg = match e.field {
-                "max_stitch_mm" => "--max-stitch-mm",
-                "min_stitch_mm" => "--min-stitch-mm",
-                "max_penetrations" => "--max-penetrations",
-                _ => "--hoop",
-            };
-            CliError::new(arg, e)
-        })?;
+        limits
+            .validate()
+            .map_err(|e| CliError::new(limit_flag(e.field), e))?;
         let placement = match (self.centre.as_str(), fabric_mm) {
             ("fabric", Some((width_mm, height_mm))) => Placement::CentreFabric {
                 width_mm,
@@ -104,7 +98,7 @@ impl MachineArgs {
 }
 
 /// The output file's stem as a header-safe label: printable ASCII, ≤ 8.
-fn default_label(out: &Path) -> String {
+pub fn default_label(out: &Path) -> String {
     let stem = out
         .file_stem()
         .map(|s| s.to_string_lossy().to_string())
@@ -121,16 +115,44 @@ fn default_label(out: &Path) -> String {
     }
 }
 
-/// Map an export error to the argument it is about.
+/// The flag of a machine limit.
+fn limit_flag(field: &str) -> &'static str {
+    match field {
+        "max_stitch_mm" => "--max-stitch-mm",
+        "min_stitch_mm" => "--min-stitch-mm",
+        "max_penetrations" => "--max-penetrations",
+        _ => "--hoop",
+    }
+}
+
+/// A refusal is under the flag of the limit it broke (`plan --dst` has
+/// no flags of its own for the file: there it is `--dst`), and says how to
+/// write the file anyway in this command's terms.
 pub fn export_error(e: ExportError, input_arg: &str) -> CliError {
-    let arg = match &e {
-        ExportError::Label { .. } => "--label",
-        ExportError::Limits(_) => "--hoop",
-        ExportError::Refused { .. } => "--allow-limit-violations",
-        ExportError::Format { .. } => "--format",
-        _ => input_arg,
-    };
-    CliError::new(arg, e)
+    use anistitch::export::Violation as V;
+    match &e {
+        ExportError::Refused { first, more, .. } => {
+            let (arg, hint) = if input_arg == "--dst" {
+                (
+                    "--dst",
+                    "anistitch export --allow-limit-violations writes it anyway",
+                )
+            } else {
+                let arg = match first {
+                    V::StitchTooLong { .. } => limit_flag("max_stitch_mm"),
+                    V::StitchTooShort { .. } => limit_flag("min_stitch_mm"),
+                    V::TooManyPenetrations { .. } => limit_flag("max_penetrations"),
+                    V::OutsideHoop { .. } => "--hoop",
+                };
+                (arg, "--allow-limit-violations writes it anyway")
+            };
+            CliError::new(arg, format!("refused: {first}{more} ({hint})"))
+        }
+        ExportError::Label { .. } => CliError::new("--label", e),
+        ExportError::Limits(l) => CliError::new(limit_flag(l.field), e),
+        ExportError::Format { .. } => CliError::new("--format", e),
+        _ => CliError::new(input_arg, e),
+    }
 }
 
 /// The part of plan.json this command needs.

@@ -94,6 +94,18 @@ pub fn run() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => return usage_error(e),
     };
+    if !matches!(cli.command, Command::Serve(_)) {
+        // The commands that print reports die quietly when their reader
+        // goes away (`anistitch inspect big.dst | head`), as Unix tools
+        // do, instead of panicking on the write. Not the server: a client
+        // that hangs up must not stop it.
+        #[cfg(unix)]
+        // SAFETY: at start-up, before any thread exists; SIG_DFL is a
+        // valid disposition for SIGPIPE.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     let result = match cli.command {
         Command::Maps(cmd) => maps::run(cmd),
         Command::Sample(args) => sample::run(args),
@@ -164,8 +176,35 @@ pub fn read_input(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
 
 /// Write an output file, naming `arg` on failure.
 pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
-    std::fs::write(path, bytes)
-        .map_err(|e| CliError::new(arg, format!("cannot write {}: {e}", path.display())))
+    let fail =
+        |e: std::io::Error| CliError::new(arg, format!("cannot write {}: {e}", path.display()));
+    // A device or pipe (/dev/stdout, a FIFO) is written as it is: renaming
+    // over it would replace it.
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+        return std::fs::write(path, bytes).map_err(fail);
+    }
+    // A file is written beside itself and renamed into place, so a failed
+    // write (a full disk, a file-size limit, a kill) leaves neither a
+    // half-written file a machine would read nor a lost older one.
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path.file_name().map_or_else(
+        || std::ffi::OsString::from("out"),
+        std::ffi::OsStr::to_os_string,
+    );
+    let mut tmp = dir.to_path_buf();
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(&name);
+    tmp_name.push(format!(".{}.partial", std::process::id()));
+    tmp.push(tmp_name);
+    let written = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(fail(e));
+    }
+    Ok(())
 }
 
 /// A progress bar on stderr when it is a terminal, hidden otherwise.

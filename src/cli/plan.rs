@@ -17,13 +17,13 @@ use std::sync::atomic::AtomicBool;
 #[derive(Args)]
 pub struct PlanArgs {
     /// Density map PNG (dark = dense).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "points_csv")]
     density: Option<PathBuf>,
     /// Direction map PNG (thesis normal-map encoding); isotropic without one.
     #[arg(long)]
     direction: Option<PathBuf>,
     /// Sampling method: cvt, stratified or dither.
-    #[arg(long, default_value = "cvt")]
+    #[arg(long, default_value = "cvt", conflicts_with = "points_csv")]
     sampling: String,
     /// Points to sample.
     #[arg(long, conflicts_with = "points_csv")]
@@ -82,8 +82,8 @@ pub struct PlanArgs {
     /// Also write the reversed map PNG (needs --direction).
     #[arg(long)]
     reversed_map: Option<PathBuf>,
-    /// Side of the preview in pixels.
-    #[arg(long, default_value_t = 1024)]
+    /// Side of the preview in pixels (16..=4096).
+    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(16..=anistitch::analysis::MAX_PICTURE_PX as i64))]
     preview_px: u32,
     /// Also write the machine file (DST) of the plan, fabric centred on a
     /// 100 × 100 mm hoop, refused when it breaks a limit (see `export` for
@@ -98,6 +98,7 @@ pub fn plan_error(e: PlanError) -> CliError {
         PlanError::Invalid { field, .. } => match *field {
             "omega" => "--omega",
             "target_scr" => "--target-scr",
+            "omega_from_blue" => "--omega-from-blue",
             "points" => "--points",
             "fabric_mm" => "--fabric-mm",
             _ => "--params",
@@ -264,6 +265,8 @@ pub fn run(a: PlanArgs) -> CliResult {
                 width_mm: fabric.width_mm,
                 height_mm: fabric.height_mm,
             },
+            // Labelled as `export` labels the same file.
+            label: super::export::default_label(p),
             ..ExportConfig::default()
         };
         let out = export(&doc.needle_events, Format::Dst, &cfg)

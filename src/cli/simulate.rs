@@ -59,7 +59,7 @@ pub struct SimulateArgs {
     stiffness: StiffnessArg,
     /// Particles per side of the lattice.
     #[arg(long, default_value_t = 30)]
-    lattice: usize,
+    lattice: i64,
     /// Base spring stiffness k_b (N/m).
     #[arg(long)]
     k_base: Option<f64>,
@@ -156,8 +156,20 @@ pub fn run(a: SimulateArgs) -> CliResult {
         }
         None => None,
     };
+    // Read as i64 so that a negative count is refused with the range like
+    // any other, not as "invalid digit" by the argument parser.
+    let lattice = usize::try_from(a.lattice).map_err(|_| {
+        CliError::new(
+            "--lattice",
+            format!(
+                "{} is outside 2..={} (particles per side)",
+                a.lattice,
+                anistitch::sim::MAX_LATTICE
+            ),
+        )
+    })?;
     let mut cloth = ClothSpec {
-        lattice: a.lattice,
+        lattice,
         ..ClothSpec::default()
     };
     if let Some(k) = a.k_base {

@@ -162,6 +162,11 @@ struct Body {
     bytes: Vec<u8>,
     records: usize,
     color_changes: usize,
+    /// The frame's position after the last record, from the start point.
+    pos: (i32, i32),
+    /// How far the frame goes from the start point: +x, −x, +y, −y, over
+    /// every record (a trim's jumps included: the frame moves for them too).
+    reach: [i32; 4],
 }
 
 impl Body {
@@ -169,6 +174,12 @@ impl Body {
         let r = encode_record(dx, dy, command).expect("moves are split to ±121 before encoding");
         self.bytes.extend_from_slice(&r);
         self.records += 1;
+        self.pos = (self.pos.0 + dx, self.pos.1 + dy);
+        let [px, mx, py, my] = &mut self.reach;
+        *px = (*px).max(self.pos.0);
+        *mx = (*mx).max(-self.pos.0);
+        *py = (*py).max(self.pos.1);
+        *my = (*my).max(-self.pos.1);
     }
     fn raw(&mut self, r: [u8; 3]) {
         self.bytes.extend_from_slice(&r);
@@ -198,6 +209,8 @@ pub(crate) fn write(events: &[MachineEvent], o: &WriteOptions) -> Result<Vec<u8>
         },
         records: 0,
         color_changes: 0,
+        pos: (0, 0),
+        reach: [0; 4],
     };
     for_each_step(events, MAX_UNITS, o.trim_jumps, |step| match step {
         Step::Stitch(dx, dy) => body.push(dx, dy, DstCommand::Stitch),
@@ -211,14 +224,8 @@ pub(crate) fn write(events: &[MachineEvent], o: &WriteOptions) -> Result<Vec<u8>
     body.raw(END);
 
     // Extents from the start point (the hoop centre) in DST orientation,
-    // whether or not the design contains it (notes §1.9).
-    let (mut px, mut mx, mut py, mut my) = (0i32, 0i32, 0i32, 0i32);
-    for e in events {
-        px = px.max(e.x);
-        mx = mx.max(-e.x);
-        py = py.max(e.y);
-        my = my.max(-e.y);
-    }
+    // whether or not the design contains it (notes §1.9), over every record.
+    let [px, mx, py, my] = body.reach;
     let (ax, ay) = events.last().map_or((0, 0), |e| (e.x, e.y));
     if body.records > 9_999_999 {
         return Err(HeaderOverflow {
@@ -622,18 +629,17 @@ impl DstDesign {
         }
         // Extents of the needle path's positions (a trim's swing is not
         // part of the design), from the start point.
+        // Every record's position counts: the frame travels through all of
+        // them, the jumps of a trim included.
         let (mut px, mut mx, mut py, mut my) = (0i64, 0i64, 0i64, 0i64);
-        for e in self.machine_events(3) {
-            let (x, y) = (e.x as i64, e.y as i64);
-            px = px.max(x);
-            mx = mx.max(-x);
-            py = py.max(y);
-            my = my.max(-y);
-        }
         let (mut x, mut y) = (0i64, 0i64);
         for r in &self.records {
             x += r.dx as i64;
             y += r.dy as i64;
+            px = px.max(x);
+            mx = mx.max(-x);
+            py = py.max(y);
+            my = my.max(-y);
         }
         let (hpx, hmx, hpy, hmy) = (h.plus_x, h.minus_x, h.plus_y, h.minus_y);
         if hpy == Some(my) && hmy == Some(py) && py != my {
@@ -851,12 +857,15 @@ mod tests {
         assert_eq!(out.bytes.len(), 557);
         assert_eq!(&out.bytes[HEADER_LEN..], &body[..]);
         // Header: ST counts every record including END (15; pyembroidery's
-        // 13 counts the 3-jump trim once, notes §1.9); +Y/-Y by DST meaning.
+        // 13 counts the 3-jump trim once, notes §1.9); +Y/-Y by DST meaning,
+        // over every record: the trim's first jump (824183) takes the frame
+        // 0.2 mm up (DST +y) from the start line, so +Y is 2 where
+        // pyembroidery, which adds the trim's jumps after measuring, has 0.
         let want = header(&[
             "LA:Untitled        \r",
             "ST:     15\r",
             "CO:  1\r",
-            "+X:  320\r-X:    0\r+Y:    0\r-Y:  250\r",
+            "+X:  320\r-X:    0\r+Y:    2\r-Y:  250\r",
             "AX:+  320\rAY:-  250\r",
             "MX:+    0\rMY:+    0\rPD:******\r",
         ]);
@@ -893,6 +902,40 @@ mod tests {
                 command: DstCommand::Stitch
             }
         );
+    }
+
+    #[test]
+    fn extents_cover_a_trims_jumps_and_agree_with_the_reader() {
+        // A trim at the design's right edge: its zero-sum jumps step 0.2 mm
+        // past every penetration, and the frame travels there too.
+        let cfg = at_origin();
+        let ev = [
+            NeedleEvent::stitch(0.0, 0.0),
+            NeedleEvent::stitch(10.0, 0.0),
+            NeedleEvent::trim(10.0, 0.0),
+            NeedleEvent::jump(0.0, -5.0),
+            NeedleEvent::stitch(0.0, -5.0),
+            NeedleEvent::stitch(5.0, -5.0),
+        ];
+        let out = export(&ev, Format::Dst, &cfg).unwrap();
+        let d = read(&out.bytes).unwrap();
+        let (mut x, mut y, mut px, mut py, mut mx, mut my) = (0, 0, 0, 0, 0, 0);
+        for r in &d.records {
+            x += r.dx as i64;
+            y += r.dy as i64;
+            (px, py, mx, my) = (px.max(x), py.max(y), mx.max(-x), my.max(-y));
+        }
+        assert!(px > 100, "the trim's jumps pass x = 10 mm: {px}");
+        assert_eq!(
+            (
+                d.header.plus_x,
+                d.header.minus_x,
+                d.header.plus_y,
+                d.header.minus_y
+            ),
+            (Some(px), Some(mx), Some(py), Some(my))
+        );
+        assert!(d.header_findings().is_empty(), "{:?}", d.header_findings());
     }
 
     #[test]

@@ -60,7 +60,16 @@ pub(crate) fn write(
         (4, 200, 200),
     ];
     let fits = |w: i32, h: i32| l.max(r) <= w * 5 && t.max(b) <= h * 5;
-    let hoop = HOOPS.iter().find(|h| fits(h.1, h.2)).map_or(4, |h| h.0);
+    // A JEF names one of these hoops; a design none of them holds would be
+    // a file that claims a hoop it does not fit.
+    let Some(&(hoop, _, _)) = HOOPS.iter().find(|h| fits(h.1, h.2)) else {
+        return Err(format!(
+            "the design reaches {:.1} mm across and {:.1} mm up or down from the hoop centre, \
+             beyond the largest JEF hoop (200 x 200 mm, ±100 mm); use DST, PES or EXP",
+            l.max(r) as f64 / 10.0,
+            t.max(b) as f64 / 10.0
+        ));
+    };
 
     let mut out = Vec::with_capacity(0x74 + 8 * colors + body.len());
     let u32le = |out: &mut Vec<u8>, v: u32| out.extend_from_slice(&v.to_le_bytes());
@@ -120,5 +129,28 @@ mod tests {
         assert_eq!(&f[24..28], &1u32.to_le_bytes()); // one colour
         assert_eq!(&f[28..32], &4u32.to_le_bytes()); // 3 stitches + END
         assert_eq!(&f[0x7C..], &[0, 0, 10, 0, 0, 0xF6, 0x80, 0x10]);
+    }
+
+    #[test]
+    fn the_hoop_code_is_the_smallest_janome_hoop_that_holds_the_design() {
+        // notes §3: 0 = 110×110, 1 = 50×50, 2 = 140×200, 3 = 126×110,
+        // 4 = 200×200; the code is the u32 at 0x20.
+        let code = |half_w: i32, half_h: i32| {
+            let ev = [(-half_w, -half_h), (half_w, half_h)].map(|(x, y)| MachineEvent {
+                kind: NeedleKind::Stitch,
+                x,
+                y,
+            });
+            write(&ev, 3, "20260101120000")
+                .map(|f| u32::from_le_bytes(f[0x20..0x24].try_into().unwrap()))
+        };
+        assert_eq!(code(200, 200), Ok(1)); // 40 × 40 mm
+        assert_eq!(code(500, 500), Ok(0)); // 100 × 100 mm
+        assert_eq!(code(600, 500), Ok(3)); // 120 × 100 mm
+        assert_eq!(code(650, 900), Ok(2)); // 130 × 180 mm
+        assert_eq!(code(900, 900), Ok(4)); // 180 × 180 mm
+        // 300 × 40 mm fits none: refused, not labelled with a hoop it misses.
+        let e = code(1500, 200).unwrap_err();
+        assert!(e.contains("largest JEF hoop"), "{e}");
     }
 }

@@ -170,6 +170,12 @@ pub enum ExportError {
     Limits(#[from] LimitError),
     #[error("events: the list is empty; there is nothing to sew")]
     Empty,
+    /// Jumps and trims only: a machine file of them sews nothing (a plan
+    /// whose points are all further apart than its stitch radius).
+    #[error(
+        "events: none of the {events} events is a stitch; a machine file of them would sew nothing"
+    )]
+    NoStitches { events: usize },
     #[error("events[{index}].{field}: {value} is not a finite number")]
     NonFinite {
         index: usize,
@@ -353,8 +359,8 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
 }
 
 impl Prepared {
-    fn report(&self, events: &[NeedleEvent], cfg: &ExportConfig) -> SafetyReport {
-        safety::report_design(&self.machine, Some(events), &cfg.limits, cfg.trim_jumps)
+    fn report(&self, cfg: &ExportConfig) -> SafetyReport {
+        safety::report(&self.machine, &cfg.limits, cfg.trim_jumps)
     }
 }
 
@@ -364,7 +370,7 @@ pub fn safety_report(
     events: &[NeedleEvent],
     cfg: &ExportConfig,
 ) -> Result<SafetyReport, ExportError> {
-    prepare(events, cfg).map(|p| p.report(events, cfg))
+    prepare(events, cfg).map(|p| p.report(cfg))
 }
 
 /// Write `events` as a `format` file. A path that breaks a machine limit
@@ -379,7 +385,7 @@ pub fn export(
     let p = prepare(events, cfg)?;
     // The report and the writer only read the machine events: run them
     // side by side and drop the bytes if the report refuses the path.
-    let (report, bytes) = rayon::join(|| p.report(events, cfg), || write(&p, format, cfg));
+    let (report, bytes) = rayon::join(|| p.report(cfg), || write(&p, format, cfg));
     finish(format, report, bytes, p.frame, cfg)
 }
 
@@ -395,7 +401,7 @@ pub fn export_many(
     use rayon::prelude::*;
     let p = prepare(events, cfg)?;
     let (report, written) = rayon::join(
-        || p.report(events, cfg),
+        || p.report(cfg),
         || {
             formats
                 .par_iter()
@@ -419,15 +425,19 @@ fn finish(
 ) -> Result<Exported, ExportError> {
     // CSV and SVG are for looking at a design, a bad one included: only the
     // files a machine runs are withheld.
+    if format.is_machine_file() && report.stitches == 0 {
+        return Err(ExportError::NoStitches {
+            events: report.jumps + report.trims + report.color_changes,
+        });
+    }
     if format.is_machine_file() && !cfg.allow_limit_violations && !report.violations.is_empty() {
-        let n = report.violations.len();
+        let more: String = report.violations[1..]
+            .iter()
+            .map(|v| format!("; and {v}"))
+            .collect();
         return Err(ExportError::Refused {
             first: report.violations[0].clone(),
-            more: if n > 1 {
-                format!(" and {} more violation(s)", n - 1)
-            } else {
-                String::new()
-            },
+            more,
             report: Box::new(report),
         });
     }
@@ -488,6 +498,19 @@ mod tests {
             export(&[], Format::Dst, &cfg).unwrap_err(),
             ExportError::Empty
         );
+        // Travel only: no machine file, but a listing of it is fine.
+        let travel = [
+            NeedleEvent::jump(1.0, 1.0),
+            NeedleEvent::trim(5.0, 5.0),
+            NeedleEvent::jump(9.0, 9.0),
+        ];
+        for f in [Format::Dst, Format::Pes, Format::Exp, Format::Jef] {
+            assert_eq!(
+                export(&travel, f, &cfg).unwrap_err(),
+                ExportError::NoStitches { events: 3 }
+            );
+        }
+        assert!(export(&travel, Format::Csv, &cfg).is_ok());
         let ok = [NeedleEvent::stitch(1.0, 1.0)];
         let bad_label = ExportConfig {
             label: "dé".into(),

@@ -6,7 +6,7 @@
 //! [`MachineLimits`]; refusing or overriding is `export`'s decision.
 
 use super::frame::{MachineEvent, UNITS_PER_MM, split_count};
-use crate::needle::{MachineLimits, NeedleEvent, NeedleKind};
+use crate::needle::{MachineLimits, NeedleKind};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -94,27 +94,15 @@ pub enum Violation {
 /// DST's per-record displacement limit, used to count jump records.
 const DST_MAX: i32 = 121;
 
-/// The report of machine events (e.g. read from a file): `trim_jumps` is
-/// the jump-run length a machine reads as a trim.
+/// The report of machine events (a file read back, or a design placed in
+/// the hoop): `trim_jumps` is the jump-run length a machine reads as a
+/// trim. Lengths are the machine's, on the rounded positions: the walk
+/// plans inside the limits by the grid's rounding so that its files keep
+/// them, and a file that does not keep them is what the machine would sew.
 pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize) -> SafetyReport {
-    report_design(events, None, limits, trim_jumps)
-}
-
-/// [`report`] of a file written from `design` (the same events in library
-/// mm, one per machine event). The stitch-length limits are then checked on
-/// the design's lengths: rounding both ends to the format's 0.1 mm moves a
-/// length by up to 0.1·√2 mm, so a stitch planned at exactly 0.5 mm may be
-/// 0.45 mm in the file, and that is the format's resolution, not a broken
-/// limit. The reported lengths stay the file's.
-pub fn report_design(
-    events: &[MachineEvent],
-    design: Option<&[NeedleEvent]>,
-    limits: &MachineLimits,
-    trim_jumps: usize,
-) -> SafetyReport {
     // The hole count is the costly half and independent of the rest.
     let (mut r, (count, at)) = rayon::join(
-        || scan(events, design, limits, trim_jumps),
+        || scan(events, limits, trim_jumps),
         || max_penetrations(events, limits.hole_radius_mm),
     );
     r.max_penetrations = count;
@@ -157,13 +145,7 @@ pub fn report_design(
 
 /// Counts, lengths, bounds and the length violations: everything but the
 /// hole count.
-fn scan(
-    events: &[MachineEvent],
-    design: Option<&[NeedleEvent]>,
-    limits: &MachineLimits,
-    trim_jumps: usize,
-) -> SafetyReport {
-    let design = design.filter(|d| d.len() == events.len());
+fn scan(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize) -> SafetyReport {
     let mut longest_checked = 0.0f64;
     let mut r = SafetyReport {
         stitches: 0,
@@ -187,7 +169,11 @@ fn scan(
     let mut longest_index = 0;
     let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
     let mut prev: (i32, i32) = (0, 0);
-    let mut prev_kind: Option<NeedleKind> = None;
+    // Where the thread leaves the fabric: the last penetration, while no
+    // trim (or colour change, or jump run a machine reads as a trim) has
+    // cut it. A stitch after jumps lies from there (a format that splits a
+    // long stitch writes jumps, then the stitch), not from the jumps' end.
+    let mut thread: Option<(i32, i32)> = None;
     let mut stitched = false;
     let mut run_records = 0usize;
     for (i, e) in events.iter().enumerate() {
@@ -199,33 +185,29 @@ fn scan(
         // (and far cheaper than libm's).
         let (dx, dy) = (e.x as f64 - prev.0 as f64, e.y as f64 - prev.1 as f64);
         let len_mm = (dx * dx + dy * dy).sqrt() / UNITS_PER_MM;
-        if e.kind != NeedleKind::Jump {
-            close_run(&mut r, &mut run_records, stitched, trim_jumps);
+        if e.kind != NeedleKind::Jump && close_run(&mut r, &mut run_records, stitched, trim_jumps) {
+            thread = None;
         }
         match e.kind {
             NeedleKind::Stitch => {
                 r.stitches += 1;
-                if prev_kind == Some(NeedleKind::Stitch) {
+                if let Some(t) = thread {
+                    let (dx, dy) = (e.x as f64 - t.0 as f64, e.y as f64 - t.1 as f64);
+                    let len_mm = (dx * dx + dy * dy).sqrt() / UNITS_PER_MM;
                     r.longest_stitch_mm = r.longest_stitch_mm.max(len_mm);
                     r.shortest_stitch_mm =
                         Some(r.shortest_stitch_mm.map_or(len_mm, |s: f64| s.min(len_mm)));
-                    let checked = match design {
-                        Some(d) => {
-                            let (dx, dy) = (d[i].x - d[i - 1].x, d[i].y - d[i - 1].y);
-                            (dx * dx + dy * dy).sqrt()
-                        }
-                        None => len_mm,
-                    };
-                    if checked > longest_checked {
-                        longest_checked = checked;
+                    if len_mm > longest_checked {
+                        longest_checked = len_mm;
                         longest_index = i;
                     }
-                    // 1e-9 mm: a lock stitch built at exactly the minimum.
-                    if checked < limits.min_stitch_mm - 1e-9 {
+                    // 1e-9 mm: a stitch of exactly the minimum in units.
+                    if len_mm < limits.min_stitch_mm - 1e-9 {
                         r.short_stitches += 1;
                         first_short.get_or_insert(i);
                     }
                 }
+                thread = Some((e.x, e.y));
                 stitched = true;
             }
             NeedleKind::Jump => {
@@ -236,14 +218,15 @@ fn scan(
             NeedleKind::Trim => {
                 r.trims += 1;
                 stitched = false;
+                thread = None;
             }
             NeedleKind::ColorChange => {
                 r.color_changes += 1;
                 stitched = false;
+                thread = None;
             }
         }
         prev = (e.x, e.y);
-        prev_kind = Some(e.kind);
     }
     close_run(&mut r, &mut run_records, stitched, trim_jumps);
 
@@ -270,11 +253,19 @@ fn scan(
     r
 }
 
-fn close_run(r: &mut SafetyReport, run_records: &mut usize, stitched: bool, trim_jumps: usize) {
-    if stitched && *run_records >= trim_jumps {
+/// Ends a run of jump records; whether a machine reads it as a trim.
+fn close_run(
+    r: &mut SafetyReport,
+    run_records: &mut usize,
+    stitched: bool,
+    trim_jumps: usize,
+) -> bool {
+    let trims = stitched && *run_records > 0 && *run_records >= trim_jumps;
+    if trims {
         r.jump_runs_read_as_trims += 1;
     }
     *run_records = 0;
+    trims
 }
 
 /// Most stitch positions within `radius_mm` of one stitch position

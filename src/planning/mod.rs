@@ -120,7 +120,7 @@ impl Default for PlanningConfig {
 /// Why planning failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanningError {
-    #[error("{field}: {value} is outside {range}")]
+    #[error("{field}: {} is outside {range}", crate::fields::number(*.value))]
     OutOfRange {
         field: &'static str,
         value: f64,
@@ -225,7 +225,7 @@ impl PlanningConfig {
             (1..=256).contains(&self.max_neighbours),
             "1..=256",
         )?;
-        self.limits.validate()?;
+        self.limits.validate_for_planning()?;
         Boundaries::new(&self.boundaries)?;
         Ok(())
     }

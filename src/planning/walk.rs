@@ -14,8 +14,8 @@
 //!   `hole_radius_mm` of one point is skipped; when skipped penetrations
 //!   leave a gap no stitch may span, the thread is trimmed across it;
 //! * lengths and holes are planned `GRID_ROUNDING_MM` inside the limits
-//!   (the longest stitch that much shorter, holes that much wider, lock
-//!   stitches that much longer), so the machine file, which rounds every
+//!   (the longest stitch that much shorter, the shortest and the lock
+//!   stitches that much longer, holes that much wider), so the machine file, which rounds every
 //!   position to 0.1 mm, keeps them too;
 //! * lock stitches (a short back-and-forth on the thread's own line) tie
 //!   the thread in at the start and after each trim and tie it off before
@@ -113,17 +113,22 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 struct Emitter {
-    lim: MachineLimits,
     /// The longest stitch sewn: `max_stitch_mm` less the machine grid's
     /// rounding, so that no stitch is longer than the limit once the file
     /// rounds both of its ends to 0.1 mm.
     max_len: f64,
+    /// The shortest stitch sewn: `min_stitch_mm` plus the grid's rounding,
+    /// for the same reason.
+    min_len: f64,
     lock_len: f64,
     events: Vec<NeedleEvent>,
     cur: [f64; 2],
     /// Direction of the last sewn stitch (for the tie-off).
     last_dir: Option<[f64; 2]>,
     tie_in_due: bool,
+    /// A penetration since the thread was last cut (or since the start):
+    /// only then is there a thread to trim.
+    sewn_since_cut: bool,
     holes: Holes,
     buf: Vec<u32>,
     report: WalkReport,
@@ -131,18 +136,24 @@ struct Emitter {
 
 impl Emitter {
     fn new(lim: MachineLimits, start: [f64; 2]) -> Emitter {
+        let min_len = if lim.min_stitch_mm > 0.0 {
+            lim.min_stitch_mm + GRID_ROUNDING_MM
+        } else {
+            0.0
+        };
         let max_len = (lim.max_stitch_mm - GRID_ROUNDING_MM)
-            .max(lim.min_stitch_mm)
+            .max(min_len)
             .max(f64::MIN_POSITIVE);
         let mut e = Emitter {
-            lim,
             max_len,
+            min_len,
             // Long enough to stay over the shortest stitch once rounded.
             lock_len: (lim.min_stitch_mm.max(0.5) + GRID_ROUNDING_MM).min(max_len),
             events: vec![NeedleEvent::jump(start[0], start[1])],
             cur: start,
             last_dir: None,
             tie_in_due: true,
+            sewn_since_cut: false,
             // Counted over the radius plus the grid's rounding: two
             // penetrations that round into one hole are counted together.
             holes: Holes::new(lim.hole_radius_mm + GRID_ROUNDING_MM, lim.max_penetrations),
@@ -153,9 +164,15 @@ impl Emitter {
         e
     }
 
+    /// Penetrate at p unless the hole cap forbids it; the needle (and the
+    /// thread) is then at p. `cur` is always the last penetration while
+    /// the thread is uncut, so every length is measured from where the
+    /// thread really leaves the fabric.
     fn penetrate(&mut self, p: [f64; 2]) -> bool {
         if self.holes.try_add(p, &mut self.buf) {
             self.events.push(NeedleEvent::stitch(p[0], p[1]));
+            self.sewn_since_cut = true;
+            self.cur = p;
             true
         } else {
             self.report.skipped_for_hole_cap += 1;
@@ -163,7 +180,8 @@ impl Emitter {
         }
     }
 
-    /// Back-and-forth of `lock_len` along unit u from the current point.
+    /// Back-and-forth of `lock_len` along unit u from the current point
+    /// (when the way back is refused, the needle stays at the far end).
     fn lock(&mut self, u: [f64; 2]) {
         let p = self.cur;
         let q = [p[0] + self.lock_len * u[0], p[1] + self.lock_len * u[1]];
@@ -174,7 +192,7 @@ impl Emitter {
 
     fn stitch_to(&mut self, q: [f64; 2]) {
         let d = dist(self.cur, q);
-        if d < self.lim.min_stitch_mm || d == 0.0 {
+        if d < self.min_len || d == 0.0 {
             self.report.dropped_short += 1;
             return;
         }
@@ -204,19 +222,23 @@ impl Emitter {
             // next piece then spans both, so re-split if needed.
             if dist(self.cur, p) > self.max_len {
                 let mid = [(self.cur[0] + p[0]) / 2.0, (self.cur[1] + p[1]) / 2.0];
-                if self.penetrate(mid) {
-                    self.cur = mid;
-                }
+                self.penetrate(mid);
             }
-            if dist(self.cur, p) > self.max_len {
+            let d = dist(self.cur, p);
+            if d > self.max_len {
                 // Holes full on the way: no stitch may span the gap, so the
                 // thread is cut and the needle jumps it (tied in again
                 // before the next piece).
                 self.trim_to(p);
                 continue;
             }
+            if d < self.min_len {
+                // A tie-in that could not come back left the needle ahead
+                // on this line: the piece is within the shortest stitch.
+                self.report.dropped_short += 1;
+                continue;
+            }
             if self.penetrate(p) {
-                self.cur = p;
                 self.last_dir = Some(u);
             }
         }
@@ -229,8 +251,15 @@ impl Emitter {
     }
 
     fn trim_to(&mut self, q: [f64; 2]) {
-        self.tie_off();
-        self.report.trims += 1;
+        // Nothing sewn since the last cut (a jump to a point whose stitches
+        // were all dropped, then on): the thread is already cut, and a
+        // second trim would be counted where the machine makes none.
+        let cut = self.sewn_since_cut;
+        if cut {
+            self.tie_off();
+            self.report.trims += 1;
+            self.sewn_since_cut = false;
+        }
         let d = dist(self.cur, q);
         let parts = (d / self.max_len).ceil().max(1.0) as usize;
         let from = self.cur;
@@ -247,7 +276,7 @@ impl Emitter {
                 ]
             };
             self.events.push(NeedleEvent {
-                kind: if k == 1 {
+                kind: if k == 1 && cut {
                     NeedleKind::Trim
                 } else {
                     NeedleKind::Jump
@@ -495,5 +524,113 @@ mod tests {
                 assert!(n <= lim.max_penetrations as usize, "{n} at {c:?}");
             }
         }
+    }
+
+    #[test]
+    fn every_stitch_keeps_both_length_limits_once_rounded_to_the_grid() {
+        // A random path through dense points: consecutive moves from a few
+        // hundredths of a millimetre to tens of millimetres, so both the
+        // dropped short moves and the split long ones occur. The file rounds
+        // each position to 0.1 mm after a shift that depends on the hoop, so
+        // the lengths are checked on that grid at several offsets; the thread
+        // of a stitch runs from the last penetration.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let pts: Vec<[f64; 2]> = (0..3000)
+            .map(|_| [rng.random_range(0.0..20.0), rng.random_range(0.0..20.0)])
+            .collect();
+        let order: Vec<usize> = (0..pts.len()).collect();
+        let edges: Vec<PlanEdge> = (1..pts.len()).map(|k| e(k - 1, k)).collect();
+        for lim in [
+            MachineLimits::default(),
+            MachineLimits {
+                max_stitch_mm: 2.0,
+                min_stitch_mm: 0.7,
+                ..Default::default()
+            },
+        ] {
+            lim.validate_for_planning().unwrap();
+            let (ev, rep) = walk_path(&pts, &order, &edges, &lim);
+            assert!(rep.dropped_short > 0 && rep.split_long > 0, "{rep:?}");
+            for off in [[0.0, 0.0], [0.05, 0.05], [0.033, 0.071], [0.049, 0.0]] {
+                let r = |v: f64, o: f64| ((v + o) * 10.0).round() / 10.0;
+                let mut thread: Option<[f64; 2]> = None;
+                for ev in &ev {
+                    let p = [r(ev.x, off[0]), r(ev.y, off[1])];
+                    match ev.kind {
+                        NeedleKind::Stitch => {
+                            if let Some(t) = thread {
+                                let d = dist(t, p);
+                                assert!(d >= lim.min_stitch_mm - 1e-9, "{lim:?} {ev:?}: {d}");
+                                assert!(d <= lim.max_stitch_mm + 1e-9, "{lim:?} {ev:?}: {d}");
+                            }
+                            thread = Some(p);
+                        }
+                        NeedleKind::Trim | NeedleKind::ColorChange => thread = None,
+                        NeedleKind::Jump => {}
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn limits_that_no_split_can_keep_are_refused_for_planning() {
+        // A 0.7 mm move cannot be sewn in stitches of 0.5..=0.6 mm.
+        let lim = MachineLimits {
+            min_stitch_mm: 0.5,
+            max_stitch_mm: 0.6,
+            ..Default::default()
+        };
+        lim.validate().unwrap();
+        let e = lim.validate_for_planning().unwrap_err();
+        assert_eq!(e.field, "min_stitch_mm");
+        assert!(e.to_string().contains("2 × min_stitch_mm"), "{e}");
+        // The bound: 2·(min + r) + r <= max, r = 0.1·√2.
+        let r = GRID_ROUNDING_MM;
+        let ok = MachineLimits {
+            min_stitch_mm: 1.0,
+            max_stitch_mm: 2.0 + 3.0 * r + 1e-9,
+            ..Default::default()
+        };
+        ok.validate_for_planning().unwrap();
+        let no = MachineLimits {
+            max_stitch_mm: 2.0 + 3.0 * r - 1e-6,
+            ..ok
+        };
+        assert!(no.validate_for_planning().is_err());
+    }
+
+    #[test]
+    fn no_second_trim_where_nothing_was_sewn_since_the_first() {
+        // A jump lands on a point whose one stitch is too short to sew,
+        // then the path jumps on: the thread was cut at the first jump and
+        // nothing has been sewn since, so the second jump is travel only.
+        let pts = vec![
+            [0.0, 0.0],
+            [5.0, 0.0],
+            [40.0, 0.0],
+            [40.1, 0.0],
+            [80.0, 0.0],
+            [85.0, 0.0],
+        ];
+        let order: Vec<usize> = (0..pts.len()).collect();
+        let jump = |from, to| PlanEdge {
+            from,
+            to,
+            kind: EdgeKind::Jump,
+        };
+        let edges = vec![e(0, 1), jump(1, 2), e(2, 3), jump(3, 4), e(4, 5)];
+        let (ev, rep) = walk_path(&pts, &order, &edges, &MachineLimits::default());
+        assert_eq!(rep.dropped_short, 1);
+        assert_eq!(rep.trims, 1);
+        let trims = ev.iter().filter(|e| e.kind == NeedleKind::Trim).count();
+        assert_eq!(trims, 1, "{ev:?}");
+        // Both sewn runs are there, each tied in.
+        let sewn_at = |x: f64| {
+            ev.iter()
+                .any(|e| e.kind == NeedleKind::Stitch && (e.x - x).abs() < 1e-9)
+        };
+        assert!(sewn_at(5.0) && sewn_at(85.0));
     }
 }

@@ -24,7 +24,7 @@ fn positive(field: &'static str, v: f64) -> Result<(), SimError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(invalid(field, v, "finite and > 0"))
+        Err(invalid(field, crate::fields::number(v), "finite and > 0"))
     }
 }
 
@@ -32,7 +32,7 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), SimError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(invalid(field, v, "finite and >= 0"))
+        Err(invalid(field, crate::fields::number(v), "finite and >= 0"))
     }
 }
 
@@ -47,7 +47,11 @@ impl ClothSpec {
         }
         positive("size_m", self.size_m)?;
         if self.size_m > 100.0 {
-            return Err(invalid("size_m", self.size_m, "<= 100 m"));
+            return Err(invalid(
+                "size_m",
+                crate::fields::number(self.size_m),
+                "<= 100 m",
+            ));
         }
         positive("mass_kg", self.mass_kg)?;
         non_negative("k_base", self.k_base)?;
@@ -173,7 +177,11 @@ fn check_center(field: &'static str, c: [f64; 2]) -> Result<(), SimError> {
     } else {
         Err(invalid(
             field,
-            format!("({}, {})", c[0], c[1]),
+            format!(
+                "({}, {})",
+                crate::fields::number(c[0]),
+                crate::fields::number(c[1])
+            ),
             "fractions of the cloth side in [0, 1]",
         ))
     }
@@ -183,7 +191,11 @@ fn check_yaw(v: f64) -> Result<(), SimError> {
     if v.is_finite() && v.abs() <= 360.0 {
         Ok(())
     } else {
-        Err(invalid("yaw_deg", v, "finite, within ±360"))
+        Err(invalid(
+            "yaw_deg",
+            crate::fields::number(v),
+            "finite, within ±360",
+        ))
     }
 }
 

@@ -682,14 +682,26 @@ async fn unknown_and_malformed_plan_ids_are_404() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn target_scr_without_a_direction_map_is_422() {
+async fn target_scr_or_omega_from_blue_without_a_direction_map_is_422() {
     let app = spawn_app(|_| {}).await;
-    let p = invalid(
-        post_form(&app, small_form(json!({"points": 100, "target_scr": 0.5}))).await,
-        "params.target_scr",
-    )
-    .await;
-    assert!(p["detail"].as_str().unwrap().contains("direction"), "{p}");
+    // Both read the direction map; without one the request cannot mean
+    // what it says, so neither may quietly plan isotropically.
+    for (params, field) in [
+        (
+            json!({"points": 100, "target_scr": 0.5}),
+            "params.target_scr",
+        ),
+        (
+            json!({"points": 100, "omega_from_blue": true}),
+            "params.omega_from_blue",
+        ),
+    ] {
+        let p = invalid(post_form(&app, small_form(params)).await, field).await;
+        assert!(
+            p["detail"].as_str().unwrap().contains("direction map"),
+            "{p}"
+        );
+    }
     app.stop().await;
 }
 

@@ -184,6 +184,36 @@ fn bad_input_names_the_argument() {
     std::fs::write(dir.join("neg.csv"), "10,10\n-1,20\n").unwrap();
     cli_err(dir, &csv("neg.csv"), "--points-csv");
     cli_err(dir, &csv("missing.csv"), "--points-csv");
+    // Both read the direction map, and there is none.
+    for flag in [&["--omega-from-blue"][..], &["--target-scr", "0.5"]] {
+        let mut args = with(&["--planner", "tree"]);
+        args.extend_from_slice(flag);
+        let e = cli_err(dir, &args, flag[0]);
+        assert!(e.contains("no direction map"), "{e}");
+    }
+    // Sampling inputs beside given points would be ignored: refused.
+    for extra in [["--density", "flat.png"], ["--sampling", "dither"]] {
+        let mut args = csv("p.csv");
+        args.extend_from_slice(&extra);
+        cli_err(dir, &args, extra[0]);
+    }
+    // The preview side is refused out of range, not clamped.
+    for side in ["8", "5000", "-3"] {
+        let e = cli_err(
+            dir,
+            &with(&[
+                "--planner",
+                "tree",
+                "--preview",
+                "p.png",
+                "--preview-px",
+                side,
+            ]),
+            "--preview-px",
+        );
+        assert!(e.contains("16..=4096"), "{e}");
+    }
+    assert!(!dir.join("p.png").exists());
     // Nothing was written on failure.
     assert!(!dir.join("x.json").exists());
     let out = cli(

@@ -130,9 +130,15 @@ fn simulate_bad_input_exits_2() {
     cli_err(dir.path(), &with(&["--omega", "2"]), "--omega");
     // A negative value after a space is a value to refuse with its limit,
     // not an unknown flag `-0`.
-    for (arg, v) in [("--omega", "-0.1"), ("--k-base", "-5"), ("--lattice", "-5")] {
+    // Each names the limit it broke, a negative lattice included.
+    for (arg, v, limit) in [
+        ("--omega", "-0.1", "[0, 1]"),
+        ("--k-base", "-5", ">= 0"),
+        ("--lattice", "-5", "2..=300"),
+    ] {
         let e = cli_err(dir.path(), &with(&[arg, v]), arg);
         assert!(!e.contains("unexpected argument"), "{e}");
+        assert!(e.contains(limit), "{arg} {v}: no limit {limit} in: {e}");
         assert_eq!(e.trim().lines().count(), 1, "{e}");
     }
     // Maps of the wrong kind.

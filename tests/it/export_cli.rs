@@ -61,10 +61,16 @@ fn export_refuses_a_plan_that_breaks_a_limit_unless_overridden() {
         .unwrap()
         .push(serde_json::json!({"kind": "stitch", "x": 78.0, "y": 80.0}));
     let p = plan_json(dir.path(), "p.json", &plan);
-    cli_err(
+    let e = cli_err(
         dir.path(),
         &["export", &p, "--format", "dst", "--out", "x.dst"],
         "max_stitch_mm",
+    );
+    // Under the flag of the limit, with the override as this command spells it.
+    assert!(e.starts_with("error: --max-stitch-mm: refused"), "{e}");
+    assert!(
+        e.contains("--allow-limit-violations writes it anyway"),
+        "{e}"
     );
     assert!(!dir.path().join("x.dst").exists());
     let stdout = cli_ok(
@@ -84,7 +90,7 @@ fn export_refuses_a_plan_that_breaks_a_limit_unless_overridden() {
         "{stdout}"
     );
     // A smaller hoop refuses the design.
-    cli_err(
+    let e = cli_err(
         dir.path(),
         &[
             "export",
@@ -94,10 +100,13 @@ fn export_refuses_a_plan_that_breaks_a_limit_unless_overridden() {
             "--out",
             "y.dst",
             "--hoop",
-            "50x50",
+            "50x15",
         ],
         "hoop_width_mm",
     );
+    // Both sides stick out: each violation is named, not counted.
+    assert!(e.starts_with("error: --hoop: refused"), "{e}");
+    assert!(e.contains("hoop_height_mm"), "{e}");
 }
 
 #[test]
@@ -191,4 +200,73 @@ fn bad_input_exits_2_with_a_clear_message() {
         ],
         "--out",
     );
+}
+
+#[test]
+fn a_failed_write_leaves_the_old_file_and_no_partial_one() {
+    // A file-size limit makes the write fail part way (SIGXFSZ ignored, so
+    // write(2) returns EFBIG), as a full disk would: a machine file cut
+    // short reads as a shorter design, so it must never be left behind,
+    // and the file it was to replace must survive.
+    let dir = scratch();
+    let mut plan = small_plan();
+    let ev = plan["needle_events"].as_array_mut().unwrap();
+    for i in 0..3000 {
+        ev.push(serde_json::json!({"kind": "stitch", "x": 20.0 + (i % 40) as f64, "y": 20.0 + (i / 40) as f64 * 0.8}));
+    }
+    let plan = plan_json(dir.path(), "big.json", &plan);
+    std::fs::write(dir.path().join("old.csv"), "the old file\n").unwrap();
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("trap '' XFSZ; ulimit -f 4; exec \"$0\" export big.json --format csv --out old.csv")
+        .arg(bin())
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--out") && stderr.contains("cannot write"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("old.csv")).unwrap(),
+        "the old file\n"
+    );
+    let left: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(left.iter().all(|n| !n.contains("partial")), "{left:?}");
+    // Without the limit the same command replaces it.
+    cli_ok(
+        dir.path(),
+        &["export", &plan, "--format", "csv", "--out", "old.csv"],
+    );
+    assert!(std::fs::metadata(dir.path().join("old.csv")).unwrap().len() > 4096);
+}
+
+#[test]
+fn a_reader_that_hangs_up_does_not_make_inspect_panic() {
+    // `anistitch inspect f.dst | head -1`: the pipe closes before the
+    // report is written; a CLI then stops quietly (SIGPIPE), never with a
+    // panic and its backtrace.
+    let dir = scratch();
+    let plan = plan_json(dir.path(), "plan.json", &small_plan());
+    cli_ok(
+        dir.path(),
+        &["export", &plan, "--format", "dst", "--out", "d.dst"],
+    );
+    let mut child = std::process::Command::new(bin())
+        .args(["inspect", "d.dst"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_ne!(out.status.code(), Some(101), "{stderr}");
 }
