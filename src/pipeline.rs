@@ -197,6 +197,11 @@ pub struct PlanStats {
     pub planned_stitches: usize,
     /// Planned jumps (trimmed moves between parts).
     pub planned_jumps: usize,
+    /// Points no planned stitch reaches (every edge at them is a jump, or
+    /// the plan is one point): the needle travels there and sews nothing,
+    /// so no thread holds them. Raise `radius_mm` to reach them.
+    #[serde(default)]
+    pub unsewn_points: usize,
     pub candidate_edges: usize,
     pub bridges: usize,
     pub off_direction_before_cleanup: usize,
@@ -426,6 +431,11 @@ fn document(
             EdgeKind::Jump => jumps.push([e.from, e.to]),
         }
     }
+    let mut sewn = vec![false; points.len()];
+    for &[a, b] in &stitches {
+        sewn[a] = true;
+        sewn[b] = true;
+    }
     let counts = analysis::scr(&points, &stitches, &plan.axis);
     let needle = analysis::needle_stats(&plan.needle_events, params.limits.hole_radius_mm);
     let stats = PlanStats {
@@ -437,6 +447,7 @@ fn document(
         points: points.len(),
         planned_stitches: stitches.len(),
         planned_jumps: jumps.len(),
+        unsewn_points: sewn.iter().filter(|&&s| !s).count(),
         candidate_edges: plan.candidate_edges,
         bridges: plan.bridges,
         off_direction_before_cleanup: plan.off_direction_before_cleanup,

@@ -124,6 +124,8 @@ pub fn needle_stats(events: &[NeedleEvent], hole_radius_mm: f64) -> NeedleStats 
         ..Default::default()
     };
     let cos_tol = COLLINEAR_TOLERANCE_DEG.to_radians().cos();
+    // The last penetration while the thread is uncut: a stitch lies from
+    // there, after any jumps (as the machine-file safety report measures).
     let mut prev: Option<[f64; 2]> = None;
     let mut run_dir: Option<[f64; 2]> = None;
     let (mut run_mm, mut run_n) = (0.0, 0usize);
@@ -169,7 +171,11 @@ pub fn needle_stats(events: &[NeedleEvent], hole_radius_mm: f64) -> NeedleStats 
             }
             NeedleKind::ColorChange => run_dir = None,
         }
-        prev = Some(p);
+        match e.kind {
+            NeedleKind::Stitch => prev = Some(p),
+            NeedleKind::Jump => {}
+            NeedleKind::Trim | NeedleKind::ColorChange => prev = None,
+        }
     }
     if !s.shortest_stitch_mm.is_finite() {
         s.shortest_stitch_mm = 0.0;
@@ -475,14 +481,27 @@ mod tests {
         ];
         let s = needle_stats(&ev, 0.3);
         assert_eq!((s.stitches, s.jumps, s.trims), (7, 1, 1));
+        // A stitch lies from the last penetration: the first penetration
+        // after the start's jump and after the trim begins a thread, it is
+        // no stitch of its own.
         let l3 = (1.0f64 + 0.01).sqrt();
-        assert!((s.thread_length_mm - (1.0 + 1.0 + l3 + 2.0 + 1.5)).abs() < 1e-12);
+        assert!((s.thread_length_mm - (1.0 + l3 + 2.0 + 0.5 + 0.5)).abs() < 1e-12);
         assert!((s.longest_stitch_mm - 2.0).abs() < 1e-12);
         assert!((s.shortest_stitch_mm - 0.5).abs() < 1e-12);
         // (10, 10.5) twice and (10, 10) is 0.5 away: 2 in one hole.
         assert_eq!(s.max_penetrations, 2);
-        // 1 + 1 + ~1.005 (5.7° turn) is one run; the 90° turn ends it.
-        assert_eq!(s.longest_collinear_run_stitches, 3);
-        assert!((s.longest_collinear_run_mm - (2.0 + l3)).abs() < 1e-12);
+        // 1 + ~1.005 (5.7° turn) is one run; the 90° turn ends it.
+        assert_eq!(s.longest_collinear_run_stitches, 2);
+        assert!((s.longest_collinear_run_mm - (1.0 + l3)).abs() < 1e-12);
+        // A jump inside a thread (no trim): the stitch after it is measured
+        // from the penetration before it.
+        let ev = vec![
+            NeedleEvent::stitch(0.0, 0.0),
+            NeedleEvent::jump(6.0, 0.0),
+            NeedleEvent::stitch(12.0, 0.0),
+        ];
+        let s = needle_stats(&ev, 0.3);
+        assert!((s.longest_stitch_mm - 12.0).abs() < 1e-12);
+        assert_eq!(s.longest_collinear_run_stitches, 1);
     }
 }

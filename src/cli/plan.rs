@@ -290,5 +290,11 @@ pub fn run(a: PlanArgs) -> CliResult {
         s.needle.max_penetrations,
         s.needle.longest_collinear_run_mm,
     );
+    if s.unsewn_points > 0 {
+        println!(
+            "note: {} of the {} points are reached only by jumps, so no stitch holds them; a larger --radius reaches them",
+            s.unsewn_points, s.points
+        );
+    }
     Ok(())
 }

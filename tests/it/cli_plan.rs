@@ -604,3 +604,35 @@ fn plan_dst_writes_the_machine_file_in_the_same_run() {
         "--dst",
     );
 }
+
+#[test]
+fn points_reached_only_by_jumps_are_counted_as_unsewn() {
+    // Two sewable clusters and a point 40 mm from both: with a 5 mm
+    // radius the tree reaches it only by jumps, and nothing holds it.
+    let pts = vec![
+        [10.0, 10.0],
+        [12.0, 10.0],
+        [14.0, 10.5],
+        [50.0, 50.0],
+        [80.0, 80.0],
+        [82.0, 80.5],
+    ];
+    for planner in [Planner::Tree, Planner::Tsp] {
+        let params = PlanParams {
+            planner,
+            radius_mm: 5.0,
+            ..Default::default()
+        };
+        let doc = pipeline::plan_points(
+            pts.clone(),
+            None,
+            &params,
+            &std::sync::atomic::AtomicBool::new(false),
+        )
+        .unwrap();
+        let sewn = |i: usize| doc.stitches.iter().any(|e| e.contains(&i));
+        let by_hand = (0..pts.len()).filter(|&i| !sewn(i)).count();
+        assert_eq!(by_hand, 1, "{planner:?}: {:?}", doc.stitches);
+        assert_eq!(doc.stats.unsewn_points, 1, "{planner:?}");
+    }
+}
