@@ -226,10 +226,51 @@ pub struct ListQuery {
     /// Only jobs of this kind.
     pub kind: Option<String>,
     /// Page size (default 20, at most 100).
-    #[param(minimum = 1, maximum = 100)]
-    pub limit: Option<u32>,
+    #[param(value_type = Option<u32>, minimum = 1, maximum = 100)]
+    pub limit: Option<String>,
     /// Cursor from the previous page's `next`.
     pub after: Option<String>,
+}
+
+impl ListQuery {
+    /// Read the query's pairs by hand so that an unknown, repeated or
+    /// ill-typed parameter is named in the problem (serde's query
+    /// rejection names only `query`).
+    fn from_pairs(pairs: Vec<(String, String)>) -> Result<ListQuery, JobsApiError> {
+        let mut q = ListQuery {
+            status: None,
+            kind: None,
+            limit: None,
+            after: None,
+        };
+        for (name, value) in pairs {
+            let slot = match name.as_str() {
+                "status" => &mut q.status,
+                "kind" => &mut q.kind,
+                "limit" => &mut q.limit,
+                "after" => &mut q.after,
+                _ => {
+                    return Err(ApiError::bad_request(
+                        "bad_query_parameter",
+                        Some(&name),
+                        format!(
+                            "unknown query parameter `{name}`; expected status, kind, limit, after"
+                        ),
+                    )
+                    .into());
+                }
+            };
+            if slot.replace(value).is_some() {
+                return Err(ApiError::bad_request(
+                    "bad_query_parameter",
+                    Some(&name),
+                    format!("query parameter `{name}` given more than once"),
+                )
+                .into());
+            }
+        }
+        Ok(q)
+    }
 }
 
 /// One server-sent event (`text/event-stream`): `event` is `progress`, or
@@ -288,11 +329,11 @@ impl IntoResponse for JobsApiError {
                 Some("kind"),
                 None,
             ),
-            JobError::Invalid { field, .. } => simple(
+            JobError::Invalid { field, limit, .. } => simple(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "invalid_job_parameter",
                 Some(field),
-                None,
+                limit.clone(),
             ),
             JobError::IdempotencyMismatch { .. } => simple(
                 StatusCode::UNPROCESSABLE_ENTITY,
@@ -356,11 +397,103 @@ fn parse_request(
     };
     let deadline = match m.remove("deadline_seconds") {
         None | Some(serde_json::Value::Null) => None,
-        Some(v) => Some(v.as_u64().filter(|&d| d >= 1).ok_or_else(|| {
-            JobError::invalid("deadline_seconds", format!("{v} is not an integer >= 1"))
+        // 0 goes on to the job system, which names the range with its cap.
+        Some(v) => Some(v.as_u64().ok_or_else(|| {
+            JobError::out_of_limit(
+                "deadline_seconds",
+                "an integer >= 1",
+                format!("{v} is not an integer >= 1"),
+            )
         })?),
     };
     Ok((kind, deadline, serde_json::Value::Object(m)))
+}
+
+/// A request body as JSON, refusing a key given twice in one object.
+/// `serde_json::Value` would silently keep the last (`"points":300,
+/// "points":5` plans 5 points, and `"kind"` twice is judged on the last),
+/// while `POST /v1/plans`, typed, refuses it: jobs refuse it too, naming
+/// the field.
+fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiError> {
+    let malformed = |e: serde_json::Error| {
+        ApiError::bad_request("malformed_json", Some(part), format!("{part}: {e}"))
+    };
+    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(malformed)?;
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let dup = serde::de::DeserializeSeed::deserialize(DuplicateKeys(String::new()), &mut de)
+        .map_err(malformed)?;
+    if let Some(path) = dup {
+        let key = path.rsplit('.').next().unwrap_or(&path).to_string();
+        return Err(JobError::out_of_limit(
+            path,
+            "each field at most once",
+            format!("duplicate field `{key}`"),
+        )
+        .into());
+    }
+    Ok(v)
+}
+
+/// Walks a JSON value and finds the path (`params.points`,
+/// `alpha_beta[0]`) of the first key repeated within one object.
+struct DuplicateKeys(String);
+
+impl<'de> serde::de::DeserializeSeed<'de> for DuplicateKeys {
+    type Value = Option<String>;
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for DuplicateKeys {
+    type Value = Option<String>;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_str<E>(self, _: &str) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_unit<E>(self) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        let mut first = None;
+        let mut i = 0;
+        while let Some(dup) = seq.next_element_seed(DuplicateKeys(format!("{}[{i}]", self.0)))? {
+            first = first.or(dup);
+            i += 1;
+        }
+        Ok(first)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+        let mut first = None;
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            let path = if self.0.is_empty() {
+                key.clone()
+            } else {
+                format!("{}.{key}", self.0)
+            };
+            if !seen.insert(key) && first.is_none() {
+                first = Some(path.clone());
+            }
+            let inner = map.next_value_seed(DuplicateKeys(path))?;
+            first = first.or(inner);
+        }
+        Ok(first)
+    }
 }
 
 fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, JobsApiError> {
@@ -417,10 +550,9 @@ async fn read_multipart(
             .await
             .map_err(|e| read_error(e, Some(&name)))?;
         if name == "params" {
-            let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
-                ApiError::bad_request("malformed_json", Some("params"), e.to_string())
-            })?;
-            params = Some(v);
+            if params.replace(parse_body(&bytes, "params")?).is_some() {
+                return Err(bad("part `params` sent twice".into(), Some("params")));
+            }
         } else if FILE_PARTS.contains(&name.as_str()) {
             if files.insert(name.clone(), bytes.to_vec()).is_some() {
                 return Err(bad(format!("part `{name}` sent twice"), Some(&name)));
@@ -476,16 +608,10 @@ pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response,
         read_multipart(mp, s.config.limits.max_body_bytes).await?
     } else if ct.starts_with("application/json") {
         let limit = s.config.limits.max_body_bytes;
-        let Json(v) = Json::<serde_json::Value>::from_request(req, &s)
+        let bytes = axum::body::Bytes::from_request(req, &s)
             .await
-            .map_err(|e| {
-                if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                    super::plans::body_read_error(e.status(), e.body_text(), limit)
-                } else {
-                    ApiError::from(e)
-                }
-            })?;
-        (v, BTreeMap::new())
+            .map_err(|e| super::plans::body_read_error(e.status(), e.body_text(), limit))?;
+        (parse_body(&bytes, "body")?, BTreeMap::new())
     } else {
         return Err(ApiError::UnsupportedMediaType {
             got: if ct.is_empty() { "(none)".into() } else { ct },
@@ -527,8 +653,9 @@ pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response,
 )]
 pub async fn list(
     State(s): State<AppState>,
-    ApiQuery(q): ApiQuery<ListQuery>,
+    ApiQuery(pairs): ApiQuery<Vec<(String, String)>>,
 ) -> Result<Json<JobList>, JobsApiError> {
+    let q = ListQuery::from_pairs(pairs)?;
     let status = match q.status.as_deref() {
         None => None,
         Some(v) => Some(JobStatus::parse(v).ok_or_else(|| {
@@ -542,11 +669,23 @@ pub async fn list(
         None => None,
         Some(v) => Some(JobKind::parse(v).ok_or_else(|| JobError::UnknownKind(v.into()))?),
     };
-    let limit = q.limit.unwrap_or(20);
+    let limit = match q.limit.as_deref() {
+        None => 20,
+        Some(v) => v.parse::<u32>().map_err(|_| {
+            JobError::out_of_limit(
+                "limit",
+                format!("1..={MAX_PAGE}"),
+                format!("`{v}` is not an integer in 1..={MAX_PAGE}"),
+            )
+        })?,
+    };
     if limit == 0 || limit > MAX_PAGE {
-        return Err(
-            JobError::invalid("limit", format!("{limit} is outside 1..={MAX_PAGE}")).into(),
-        );
+        return Err(JobError::out_of_limit(
+            "limit",
+            format!("1..={MAX_PAGE}"),
+            format!("{limit} is outside 1..={MAX_PAGE}"),
+        )
+        .into());
     }
     // The cursor is a job id (`next` of the previous page); ids compare in
     // their stored simple form, so a hyphenated one is normalised and

@@ -90,7 +90,7 @@ pub enum ServeError {
 impl AppState {
     /// Validate the configuration and open the store.
     pub async fn new(config: ServiceConfig) -> Result<Self, ServeError> {
-        let runners = crate::jobs::kinds::available();
+        let runners = crate::jobs::kinds::available(config.limits.decode);
         Self::with_job_runners(config, runners).await
     }
 

@@ -280,45 +280,72 @@ impl JobDb {
 
     /// Insert the job row and its input files, and push its queue task, in
     /// one transaction: a job is never visible without its task, nor the
-    /// other way round.
+    /// other way round. The queue bound is checked in the same transaction,
+    /// serialised with every other submission (SQLite: `BEGIN IMMEDIATE`
+    /// takes the write lock before the count; PostgreSQL: an advisory
+    /// transaction lock), so concurrent submissions never overfill it.
     pub async fn insert_and_enqueue(
         &self,
         job: &NewJob<'_>,
         queue: &str,
         task_args: Vec<u8>,
         max_attempts: u32,
+        max_queued: u64,
     ) -> Result<(), JobError> {
         let progress = serde_json::to_string(job.progress).expect("progress serialises");
         let task = apalis::prelude::TaskBuilder::new(task_args)
             .max_attempts(max_attempts as usize)
             .build();
+        let count = "SELECT COUNT(*) FROM anistitch_jobs WHERE status = 'enqueued'";
         let insert = "INSERT INTO anistitch_jobs (id, kind, status, payload, fingerprint, \
             idempotency_key, created_ms, deadline_seconds, progress) \
             VALUES ($1, $2, 'enqueued', $3, $4, $5, $6, $7, $8)";
-        on_pool!(self, p => {
-            let mut tx = p.begin().await?;
-            sqlx::query(insert)
-                .bind(job.id)
-                .bind(job.kind.as_str())
-                .bind(job.payload)
-                .bind(job.fingerprint)
-                .bind(job.idempotency_key)
-                .bind(job.created_ms)
-                .bind(job.deadline_seconds as i64)
-                .bind(&progress)
-                .execute(&mut *tx)
-                .await?;
-            for (name, bytes) in job.files {
-                sqlx::query("INSERT INTO anistitch_job_inputs (job_id, name, bytes) VALUES ($1, $2, $3)")
+        macro_rules! body {
+            ($tx:ident) => {{
+                let queued: i64 = sqlx::query_scalar(count).fetch_one(&mut *$tx).await?;
+                let queued = queued.max(0) as u64;
+                if queued >= max_queued {
+                    return Err(JobError::QueueFull {
+                        queued,
+                        limit: max_queued,
+                    });
+                }
+                sqlx::query(insert)
                     .bind(job.id)
-                    .bind(name)
-                    .bind(bytes.as_slice())
+                    .bind(job.kind.as_str())
+                    .bind(job.payload)
+                    .bind(job.fingerprint)
+                    .bind(job.idempotency_key)
+                    .bind(job.created_ms)
+                    .bind(job.deadline_seconds as i64)
+                    .bind(&progress)
+                    .execute(&mut *$tx)
+                    .await?;
+                for (name, bytes) in job.files {
+                    sqlx::query("INSERT INTO anistitch_job_inputs (job_id, name, bytes) VALUES ($1, $2, $3)")
+                        .bind(job.id)
+                        .bind(name)
+                        .bind(bytes.as_slice())
+                        .execute(&mut *$tx)
+                        .await?;
+                }
+                push_task(&mut $tx, queue, task).await?;
+                $tx.commit().await?;
+            }};
+        }
+        match self {
+            JobDb::Sqlite(p) => {
+                let mut tx = p.begin_with("BEGIN IMMEDIATE").await?;
+                body!(tx)
+            }
+            JobDb::Postgres(p) => {
+                let mut tx = p.begin().await?;
+                sqlx::query("SELECT pg_advisory_xact_lock(7246150164)")
                     .execute(&mut *tx)
                     .await?;
+                body!(tx)
             }
-            push_task(&mut tx, queue, task).await?;
-            tx.commit().await?;
-        });
+        }
         Ok(())
     }
 
@@ -333,23 +360,19 @@ impl JobDb {
         )
     }
 
-    pub async fn count_enqueued(&self) -> Result<u64, JobError> {
-        let q = "SELECT COUNT(*) FROM anistitch_jobs WHERE status = 'enqueued'";
-        let n: i64 = on_pool!(self, p => sqlx::query_scalar(q).fetch_one(p).await?);
-        Ok(n.max(0) as u64)
-    }
-
     pub async fn get(&self, id: &str) -> Result<Option<JobRecord>, JobError> {
         let q = format!("SELECT {COLS} FROM anistitch_jobs WHERE id = $1");
         let raw: Option<RawJob> = on_pool!(self, p => sqlx::query_as(sqlx::AssertSqlSafe(q)).bind(id).fetch_optional(p).await?);
         raw.map(RawJob::into_record).transpose()
     }
 
-    /// Newest first; `before` is the cursor.
-    pub async fn list(&self, f: &ListFilter) -> Result<Vec<JobRecord>, JobError> {
+    /// Newest first; `before` is the cursor. Jobs whose TTL passed before
+    /// `now_ms` are left out, swept or not.
+    pub async fn list(&self, f: &ListFilter, now_ms: i64) -> Result<Vec<JobRecord>, JobError> {
         let q = format!(
             "SELECT {COLS} FROM anistitch_jobs WHERE ($1 IS NULL OR status = $1) \
-             AND ($2 IS NULL OR kind = $2) AND ($3 IS NULL OR id < $3) ORDER BY id DESC LIMIT $4"
+             AND ($2 IS NULL OR kind = $2) AND ($3 IS NULL OR id < $3) \
+             AND (expires_ms IS NULL OR expires_ms >= $5) ORDER BY id DESC LIMIT $4"
         );
         let status = f.status.map(|s| s.as_str());
         let kind = f.kind.map(|k| k.as_str());
@@ -360,6 +383,7 @@ impl JobDb {
                     .bind(kind)
                     .bind(f.before.as_deref())
                     .bind(f.limit as i64)
+                    .bind(now_ms)
                     .fetch_all(p)
                     .await?
             }
@@ -375,6 +399,7 @@ impl JobDb {
                     .bind(kind)
                     .bind(f.before.as_deref())
                     .bind(f.limit as i64)
+                    .bind(now_ms)
                     .fetch_all(p)
                     .await?
             }
@@ -433,8 +458,13 @@ impl JobDb {
         }
     }
 
-    /// Try to take `id` for `owner`: an enqueued job, or a processing job
-    /// whose lease has run out (its worker died). Each take is one attempt.
+    /// Try to take `id` for `owner`: an enqueued job, a processing job
+    /// handed over by a worker that shut down cleanly (no owner), or one
+    /// whose lease has run out (its worker died). The first run and each
+    /// take-over after a death are one attempt; a hand-over is not. A job
+    /// whose cancel was requested is taken too (its run only collects the
+    /// best result from the checkpoint), with one run beyond the limit so a
+    /// cancel that met a crash still ends `canceled` with its result.
     pub async fn claim(
         &self,
         id: &str,
@@ -444,12 +474,15 @@ impl JobDb {
         max_attempts: u32,
     ) -> Result<Claim, JobError> {
         let q = format!(
-            "UPDATE anistitch_jobs SET status = 'processing', attempt = attempt + 1, \
+            "UPDATE anistitch_jobs SET status = 'processing', \
+             attempt = attempt + CASE WHEN status = 'processing' AND lease_owner IS NULL THEN 0 ELSE 1 END, \
              lease_owner = $2, lease_until_ms = $3 + $4, started_ms = COALESCE(started_ms, $3), \
              deadline_at_ms = COALESCE(deadline_at_ms, $3 + deadline_seconds * 1000), \
              revision = revision + 1 \
-             WHERE id = $1 AND attempt < $5 AND cancel_requested = 0 \
+             WHERE id = $1 \
              AND (status = 'enqueued' OR (status = 'processing' AND lease_until_ms < $3)) \
+             AND (attempt < $5 OR (status = 'processing' AND lease_owner IS NULL) \
+                  OR (cancel_requested = 1 AND attempt <= $5)) \
              RETURNING {COLS}"
         );
         let raw: Option<RawJob> = on_pool!(self, p => sqlx::query_as(sqlx::AssertSqlSafe(q))
@@ -471,6 +504,90 @@ impl JobDb {
                 attempt: attempt.max(0) as u32,
             },
         })
+    }
+
+    /// Hand a running job over on a clean shutdown: drop `owner`'s lease
+    /// (no owner, lapsed, so the next worker takes it at once without it
+    /// counting as an attempt) and push a fresh queue task, in one
+    /// transaction. The delivery that ran it can then be acknowledged, so
+    /// a shutdown never spends one of apalis' attempts either. Returns
+    /// false when `owner` no longer held the lease.
+    #[allow(clippy::too_many_arguments)]
+    pub async fn hand_over(
+        &self,
+        id: &str,
+        owner: &str,
+        progress: Option<&Progress>,
+        now_ms: i64,
+        queue: &str,
+        task_args: Vec<u8>,
+        max_attempts: u32,
+    ) -> Result<bool, JobError> {
+        let progress = progress.map(|p| serde_json::to_string(p).expect("progress serialises"));
+        let task = apalis::prelude::TaskBuilder::new(task_args)
+            .max_attempts(max_attempts as usize)
+            .build();
+        let q = "UPDATE anistitch_jobs SET lease_owner = NULL, lease_until_ms = $3, \
+                 progress = COALESCE($4, progress), revision = revision + 1 \
+                 WHERE id = $1 AND lease_owner = $2 AND status = 'processing'";
+        Ok(on_pool!(self, p => {
+            let q = if self.backend_name() == "postgres" { q.replace("$4", "$4::text") } else { q.to_string() };
+            let mut tx = p.begin().await?;
+            let n = sqlx::query(sqlx::AssertSqlSafe(q))
+                .bind(id).bind(owner).bind(now_ms).bind(progress.as_deref())
+                .execute(&mut *tx).await?.rows_affected();
+            if n == 0 {
+                false
+            } else {
+                push_task(&mut tx, queue, task).await?;
+                tx.commit().await?;
+                true
+            }
+        }))
+    }
+
+    /// Give every processing job whose lease lapsed before `before_ms` a
+    /// fresh queue task. A job normally gets its re-delivery from apalis
+    /// within seconds of its worker's death; one still unowned long after
+    /// has lost its task (apalis gave up on it, or it predates the
+    /// hand-over), and without this it would stay `processing` forever.
+    /// A duplicate task is harmless: the job row decides. Returns how many.
+    pub async fn rescue_stranded(
+        &self,
+        before_ms: i64,
+        now_ms: i64,
+        queue: &str,
+        task_args: impl Fn(&str) -> Vec<u8>,
+        max_attempts: u32,
+    ) -> Result<u64, JobError> {
+        let find = "SELECT id FROM anistitch_jobs WHERE status = 'processing' \
+                    AND lease_until_ms < $1 ORDER BY id LIMIT 100";
+        // Moving the lapsed lease to now keeps the job claimable and this
+        // rescue from repeating before another `before` interval passes.
+        let touch = "UPDATE anistitch_jobs SET lease_until_ms = $2 \
+                     WHERE id = $1 AND status = 'processing' AND lease_until_ms < $3";
+        let ids: Vec<String> =
+            on_pool!(self, p => sqlx::query_scalar(find).bind(before_ms).fetch_all(p).await?);
+        let mut n = 0;
+        for id in ids {
+            let task = apalis::prelude::TaskBuilder::new(task_args(&id))
+                .max_attempts(max_attempts as usize)
+                .build();
+            let pushed = on_pool!(self, p => {
+                let mut tx = p.begin().await?;
+                let hit = sqlx::query(touch).bind(&id).bind(now_ms).bind(before_ms)
+                    .execute(&mut *tx).await?.rows_affected();
+                if hit == 0 {
+                    false
+                } else {
+                    push_task(&mut tx, queue, task).await?;
+                    tx.commit().await?;
+                    true
+                }
+            });
+            n += u64::from(pushed);
+        }
+        Ok(n)
     }
 
     /// Renew `owner`'s lease, storing `progress` when given. `None` when the
@@ -625,8 +742,10 @@ impl JobDb {
         }))
     }
 
-    /// Fail an interrupted job that used up its attempts; conditional on it
-    /// still being unowned-and-expired so a live worker is never overruled.
+    /// Fail an interrupted job that used up its attempts (or end it
+    /// `canceled`, without its problem, when a cancel was requested);
+    /// conditional on its lease having lapsed so a live worker is never
+    /// overruled.
     pub async fn fail_exhausted(
         &self,
         id: &str,
@@ -634,7 +753,9 @@ impl JobDb {
         now_ms: i64,
         ttl_ms: i64,
     ) -> Result<bool, JobError> {
-        let q = "UPDATE anistitch_jobs SET status = 'failed', error = $2, finished_ms = $3, \
+        let q = "UPDATE anistitch_jobs SET \
+                 status = CASE WHEN cancel_requested = 1 THEN 'canceled' ELSE 'failed' END, \
+                 error = CASE WHEN cancel_requested = 1 THEN NULL ELSE CAST($2 AS TEXT) END, finished_ms = $3, \
                  expires_ms = $4, lease_owner = NULL, lease_until_ms = NULL, \
                  revision = revision + 1, completions = completions + 1 \
                  WHERE id = $1 AND status = 'processing' AND lease_until_ms < $3";

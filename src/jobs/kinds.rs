@@ -22,10 +22,11 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Every kind available in this build, for the service.
-pub fn available() -> Vec<Arc<dyn JobRunner>> {
+/// Every kind available in this build, for the service; plan jobs decode
+/// maps under the service's `limits`, as `POST /v1/plans` does.
+pub fn available(limits: DecodeLimits) -> Vec<Arc<dyn JobRunner>> {
     vec![
-        Arc::new(PlanJob),
+        Arc::new(PlanJob { limits }),
         Arc::new(OptimizeJob),
         Arc::new(CalibrateJob),
     ]
@@ -39,6 +40,18 @@ fn request<T: serde::de::DeserializeOwned>(body: serde_json::Value) -> Result<T,
 
 /// Largest side of a rendered example map.
 const MAX_EXAMPLE_PX: u32 = 2048;
+
+/// Side of a rendered example map when the request names none (smaller
+/// when the decode limits are).
+const DEFAULT_EXAMPLE_PX: u32 = 256;
+
+/// The range in an "X is outside RANGE" message of the library's
+/// validators, whose errors carry no separate limit.
+fn range_in(message: &str) -> Option<String> {
+    let (_, rest) = message.split_once(" is outside ")?;
+    let range = rest.split([';', ' ']).next().unwrap_or(rest);
+    (!range.is_empty()).then(|| range.to_string())
+}
 
 /// The body of a `plan` job (besides `kind`): the planner's parameters,
 /// and the maps as uploaded parts (`density`, `direction`) or example names.
@@ -54,29 +67,30 @@ struct PlanRequest {
     #[serde(default)]
     direction_example: Option<String>,
     /// Side of rendered example maps, px.
-    #[serde(default = "default_example_size")]
-    example_size: u32,
-    /// Fabric the maps cover.
     #[serde(default)]
-    fabric_mm: FabricSize,
+    example_size: Option<u32>,
+    /// Fabric the maps cover: the same as `params.fabric_mm` (give either,
+    /// or both alike).
+    #[serde(default)]
+    fabric_mm: Option<FabricSize>,
 }
 
-fn default_example_size() -> u32 {
-    256
+/// `plan`: a stitch plan of uploaded (or example) maps, decoded under the
+/// service's limits.
+pub struct PlanJob {
+    pub limits: DecodeLimits,
 }
-
-/// `plan`: a stitch plan of uploaded (or example) maps.
-pub struct PlanJob;
 
 impl PlanJob {
-    /// Decode and check the maps and parameters (shared with `POST /v1/plans`).
-    fn inputs(input: &JobInput, params: &PlanParams) -> Result<PlanInputs, JobError> {
+    /// Decode and check the maps and parameters (shared with `POST /v1/plans`,
+    /// and with its rule of at most one point per density-map pixel).
+    fn inputs(&self, input: &JobInput, params: &PlanParams) -> Result<PlanInputs, JobError> {
         let density = input
             .files
             .get("density")
             .ok_or_else(|| JobError::invalid("density", "a density map is required"))?;
         let direction = input.files.get("direction").map(Vec::as_slice);
-        PlanInputs::decode(density, direction, params, &DecodeLimits::default()).map_err(|e| {
+        let inputs = PlanInputs::decode(density, direction, params, &self.limits).map_err(|e| {
             // Maps are parts and the fabric a field of the request; every
             // other field is inside `params`.
             let field = match e.field() {
@@ -84,17 +98,70 @@ impl PlanJob {
                 f if ["density", "direction", "fabric_mm"].contains(&f.as_str()) => f,
                 f => format!("params.{f}"),
             };
-            JobError::invalid(field, e)
-        })
+            let limit = e.limit();
+            JobError::invalid(field, e).with_limit(limit)
+        })?;
+        let (w, h) = (inputs.density.width(), inputs.density.height());
+        let pixels = w as usize * h as usize;
+        let points = inputs.params.points;
+        if points > pixels {
+            return Err(JobError::out_of_limit(
+                "params.points",
+                format!("at most one point per density-map pixel: {pixels} for {w}x{h} px"),
+                format!(
+                    "{points} points on a {w}x{h} px density map is more than one per pixel ({pixels}); send a larger map or ask for fewer points"
+                ),
+            ));
+        }
+        Ok(inputs)
     }
 
-    /// The stored params with the fabric of the request.
+    /// The stored params. Jobs stored before the fabric lived in `params`
+    /// carry it beside them, and that one was used.
     fn params_of(input: &JobInput) -> Result<PlanParams, String> {
         let mut params: PlanParams = serde_json::from_value(input.params["params"].clone())
             .map_err(|e| format!("stored params: {e}"))?;
-        params.fabric_mm = serde_json::from_value(input.params["fabric_mm"].clone())
-            .map_err(|e| format!("stored fabric: {e}"))?;
+        if let Some(f) = input.params.get("fabric_mm").filter(|f| !f.is_null()) {
+            params.fabric_mm =
+                serde_json::from_value(f.clone()).map_err(|e| format!("stored fabric: {e}"))?;
+        }
         Ok(params)
+    }
+
+    /// Largest side of a rendered example map: no larger than the decode
+    /// limits let through.
+    fn max_example_px(&self) -> u32 {
+        MAX_EXAMPLE_PX
+            .min(self.limits.max_width)
+            .min(self.limits.max_height)
+    }
+}
+
+/// Refuse an example name that is unknown or of the other kind of map, as
+/// `POST /v1/plans` does, naming the ones that fit.
+fn check_example(field: &str, name: &str, want: examples::ExampleKind) -> Result<(), JobError> {
+    let kind = match want {
+        examples::ExampleKind::Density => "density",
+        examples::ExampleKind::Direction => "direction",
+    };
+    let known = examples::EXAMPLES
+        .iter()
+        .filter(|e| e.kind == want)
+        .map(|e| e.name)
+        .collect::<Vec<_>>()
+        .join(", ");
+    match examples::find(name) {
+        Some(e) if e.kind == want => Ok(()),
+        Some(_) => Err(JobError::out_of_limit(
+            field,
+            known.clone(),
+            format!("`{name}` is not a {kind} map; use one of {known}"),
+        )),
+        None => Err(JobError::out_of_limit(
+            field,
+            known.clone(),
+            format!("unknown example map `{name}`; known: {known}"),
+        )),
     }
 }
 
@@ -104,36 +171,75 @@ impl JobRunner for PlanJob {
     }
 
     fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
-        let req: PlanRequest = request(input.params)?;
-        if req.example_size == 0 || req.example_size > MAX_EXAMPLE_PX {
-            return Err(JobError::invalid(
+        // serde fills a missing params.fabric_mm with the default: whether
+        // it was given is only in the raw body.
+        let inner_fabric = input
+            .params
+            .get("params")
+            .and_then(|p| p.get("fabric_mm"))
+            .is_some_and(|f| !f.is_null());
+        let mut req: PlanRequest = request(input.params)?;
+        match req.fabric_mm {
+            Some(top) if inner_fabric && top != req.params.fabric_mm => {
+                return Err(JobError::out_of_limit(
+                    "fabric_mm",
+                    "one fabric: fabric_mm or params.fabric_mm, or both alike",
+                    format!(
+                        "{} x {} mm disagrees with params.fabric_mm = {} x {} mm; give the fabric once",
+                        top.width_mm,
+                        top.height_mm,
+                        req.params.fabric_mm.width_mm,
+                        req.params.fabric_mm.height_mm
+                    ),
+                ));
+            }
+            Some(top) => req.params.fabric_mm = top,
+            None => {}
+        }
+        let max_px = self.max_example_px();
+        let example_size = req.example_size.unwrap_or(DEFAULT_EXAMPLE_PX.min(max_px));
+        if example_size == 0 || example_size > max_px {
+            return Err(JobError::out_of_limit(
                 "example_size",
-                format!("{} is outside 1..={MAX_EXAMPLE_PX}", req.example_size),
+                format!("1..={max_px} px"),
+                format!("{example_size} px is outside 1..={max_px}"),
             ));
         }
         let mut files = input.files;
-        for (field, part, name) in [
-            ("density_example", "density", &req.density_example),
-            ("direction_example", "direction", &req.direction_example),
+        for (field, part, name, want) in [
+            (
+                "density_example",
+                "density",
+                &req.density_example,
+                examples::ExampleKind::Density,
+            ),
+            (
+                "direction_example",
+                "direction",
+                &req.direction_example,
+                examples::ExampleKind::Direction,
+            ),
         ] {
             if let Some(name) = name {
                 if files.contains_key(part) {
-                    return Err(JobError::invalid(
+                    return Err(JobError::out_of_limit(
                         field,
+                        format!("one of the `{part}` part, {field}"),
                         format!("give either the `{part}` part or {field}, not both"),
                     ));
                 }
-                let png = examples::png(name, req.example_size)
-                    .map_err(|e| JobError::invalid(field, e))?;
+                check_example(field, name, want)?;
+                let png =
+                    examples::png(name, example_size).map_err(|e| JobError::invalid(field, e))?;
                 files.insert(part.to_string(), png);
             }
         }
         let input = JobInput {
-            params: serde_json::json!({"params": req.params, "fabric_mm": req.fabric_mm}),
+            params: serde_json::json!({"params": req.params}),
             files,
         };
         let params = Self::params_of(&input).map_err(|e| JobError::invalid("params", e))?;
-        Self::inputs(&input, &params)?;
+        self.inputs(&input, &params)?;
         Ok(input)
     }
 
@@ -144,7 +250,9 @@ impl JobRunner for PlanJob {
     fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
         let t0 = Instant::now();
         let params = Self::params_of(input).map_err(RunFailure::Failed)?;
-        let inputs = Self::inputs(input, &params).map_err(|e| RunFailure::Failed(e.to_string()))?;
+        let inputs = self
+            .inputs(input, &params)
+            .map_err(|e| RunFailure::Failed(e.to_string()))?;
         (ctx.progress)(Progress::new(0, 1, 0, None, None, 0));
         let doc = match inputs.plan(ctx.cancel) {
             Ok(doc) => doc,
@@ -251,7 +359,8 @@ impl JobRunner for OptimizeJob {
                 "scenario" => e.field,
                 f => format!("scenario.{f}"),
             };
-            JobError::invalid(field, e.message)
+            let limit = range_in(&e.message);
+            JobError::invalid(field, e.message).with_limit(limit)
         };
         let spec = match (&req.scenario, &req.objective) {
             (Some(v), None) => v.clone(),
@@ -301,15 +410,17 @@ impl JobRunner for OptimizeJob {
         };
         if let Some(k) = req.k {
             scenario.k = k;
-            scenario
-                .validate()
-                .map_err(|e| JobError::invalid(e.field, e.message))?;
+            scenario.validate().map_err(|e| {
+                let limit = range_in(&e.message);
+                JobError::invalid(e.field, e.message).with_limit(limit)
+            })?;
         }
         if let Some(p) = req.population
             && !(2..=MAX_JOB_POPULATION).contains(&p)
         {
-            return Err(JobError::invalid(
+            return Err(JobError::out_of_limit(
                 "population",
+                format!("2..={MAX_JOB_POPULATION}"),
                 format!("{p} is outside 2..={MAX_JOB_POPULATION}"),
             ));
         }
@@ -321,13 +432,14 @@ impl JobRunner for OptimizeJob {
             ..OptimizeConfig::default()
         };
         config.validate().map_err(|e| match e {
-            OptimizeError::Generations { value } => JobError::invalid(
-                "generations",
-                format!(
-                    "{value} is outside 1..={}",
-                    crate::design::optimize::MAX_GENERATIONS
-                ),
-            ),
+            OptimizeError::Generations { value } => {
+                let range = format!("1..={}", crate::design::optimize::MAX_GENERATIONS);
+                JobError::out_of_limit(
+                    "generations",
+                    range.clone(),
+                    format!("{value} is outside {range}"),
+                )
+            }
             other => JobError::invalid("params", other),
         })?;
         // Builds the map space: every remaining error surfaces now.
@@ -502,8 +614,9 @@ impl JobRunner for CalibrateJob {
             ("omegas", req.omegas.len()),
         ] {
             if n == 0 || n > MAX_CAL_VALUES {
-                return Err(JobError::invalid(
+                return Err(JobError::out_of_limit(
                     field,
+                    format!("1..={MAX_CAL_VALUES} values"),
                     format!("{n} values; give 1..={MAX_CAL_VALUES}"),
                 ));
             }
@@ -513,8 +626,9 @@ impl JobRunner for CalibrateJob {
             .iter()
             .find(|w| !(w.is_finite() && (0.0..=1.0).contains(*w)))
         {
-            return Err(JobError::invalid(
+            return Err(JobError::out_of_limit(
                 "omegas",
+                "[0, 1]",
                 format!("{w} is outside [0, 1]"),
             ));
         }
@@ -527,7 +641,8 @@ impl JobRunner for CalibrateJob {
             .validate()
             .map_err(|e| {
                 let at = format!("alpha_beta[{i}]");
-                match e {
+                let limit = crate::plan_run::InputError::Params(e.clone()).limit();
+                let e = match e {
                     PlanError::Invalid { field, message } => {
                         JobError::invalid(at, format!("{field}: {message}"))
                     }
@@ -537,7 +652,8 @@ impl JobRunner for CalibrateJob {
                         range,
                     }) => JobError::invalid(at, format!("{field} = {value} is outside {range}")),
                     other => JobError::invalid(at, other),
-                }
+                };
+                e.with_limit(limit)
             })?;
         }
         PlanParams {
@@ -548,9 +664,13 @@ impl JobRunner for CalibrateJob {
             ..PlanParams::default()
         }
         .validate()
-        .map_err(|e| match e {
-            PlanError::Invalid { field, message } => JobError::invalid(field, message),
-            other => JobError::invalid("params", other),
+        .map_err(|e| {
+            let limit = crate::plan_run::InputError::Params(e.clone()).limit();
+            match e {
+                PlanError::Invalid { field, message } => JobError::invalid(field, message),
+                other => JobError::invalid("params", other),
+            }
+            .with_limit(limit)
         })?;
         Ok(JobInput {
             params: serde_json::to_value(&req).map_err(|e| JobError::invalid("params", e))?,

@@ -194,7 +194,12 @@ pub enum JobError {
     #[error("kind: `{0}` jobs are not available in this build")]
     KindUnavailable(&'static str),
     #[error("{field}: {message}")]
-    Invalid { field: String, message: String },
+    Invalid {
+        field: String,
+        message: String,
+        /// The limit the value broke, in words (`1..=100000`), when there is one.
+        limit: Option<String>,
+    },
     #[error("queue: {queued} jobs are waiting, the limit is max_queued = {limit}; retry later")]
     QueueFull { queued: u64, limit: u64 },
     #[error("job {id}: cannot delete while {status}; cancel it first")]
@@ -223,7 +228,32 @@ impl JobError {
         // The library names `params.points` as `points`.
         let last = field.rsplit('.').next().unwrap_or(&field);
         let message = crate::fields::say_once(&[&field, last], message);
-        JobError::Invalid { field, message }
+        JobError::Invalid {
+            field,
+            message,
+            limit: None,
+        }
+    }
+
+    /// [`JobError::invalid`] naming the limit the value broke.
+    pub fn out_of_limit(
+        field: impl Into<String>,
+        limit: impl Into<String>,
+        message: impl std::fmt::Display,
+    ) -> JobError {
+        JobError::invalid(field, message).with_limit(Some(limit.into()))
+    }
+
+    /// The same error with `limit` set (an `Invalid` one; others unchanged).
+    pub fn with_limit(self, limit: Option<String>) -> JobError {
+        match self {
+            JobError::Invalid { field, message, .. } => JobError::Invalid {
+                field,
+                message,
+                limit,
+            },
+            other => other,
+        }
     }
 }
 

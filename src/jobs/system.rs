@@ -246,16 +246,22 @@ impl JobSystem {
     pub async fn submit(&self, req: SubmitRequest) -> Result<Submitted, JobError> {
         let cfg = &self.inner.config;
         let runner = self.runner(req.kind)?.clone();
+        let max_deadline = cfg.max_deadline.as_secs();
+        let deadline_limit = || format!("1..={max_deadline} s");
         let deadline = match req.deadline_seconds {
             None => cfg.default_deadline.as_secs(),
-            Some(0) => return Err(JobError::invalid("deadline_seconds", "must be at least 1")),
-            Some(d) if d > cfg.max_deadline.as_secs() => {
-                return Err(JobError::invalid(
+            Some(0) => {
+                return Err(JobError::out_of_limit(
                     "deadline_seconds",
-                    format!(
-                        "{d} is more than the limit of {}",
-                        cfg.max_deadline.as_secs()
-                    ),
+                    deadline_limit(),
+                    "must be at least 1",
+                ));
+            }
+            Some(d) if d > max_deadline => {
+                return Err(JobError::out_of_limit(
+                    "deadline_seconds",
+                    deadline_limit(),
+                    format!("{d} is more than the limit of {max_deadline}"),
                 ));
             }
             Some(d) => d,
@@ -263,8 +269,9 @@ impl JobSystem {
         if let Some(key) = &req.idempotency_key
             && (key.is_empty() || key.len() > 255)
         {
-            return Err(JobError::invalid(
+            return Err(JobError::out_of_limit(
                 "Idempotency-Key",
+                "1..=255 characters",
                 format!("must be 1 to 255 characters, got {}", key.len()),
             ));
         }
@@ -281,13 +288,6 @@ impl JobSystem {
             return Ok(found);
         }
 
-        let queued = self.inner.db.count_enqueued().await?;
-        if queued >= cfg.max_queued {
-            return Err(JobError::QueueFull {
-                queued,
-                limit: cfg.max_queued,
-            });
-        }
         let id = uuid::Uuid::now_v7().simple().to_string();
         let payload = input.params.to_string();
         let progress = Progress::new(
@@ -313,7 +313,7 @@ impl JobSystem {
         match self
             .inner
             .db
-            .insert_and_enqueue(&new, &cfg.queue, args, cfg.max_attempts)
+            .insert_and_enqueue(&new, &cfg.queue, args, cfg.max_attempts, cfg.max_queued)
             .await
         {
             Ok(()) => {}
@@ -359,26 +359,31 @@ impl JobSystem {
         }))
     }
 
+    /// A job; one whose TTL has passed is gone (`NotFound`) even before
+    /// the sweep removes it.
     pub async fn get(&self, id: &str) -> Result<JobRecord, JobError> {
         self.inner
             .db
             .get(id)
             .await?
+            .filter(|j| !expired(j, now_ms()))
             .ok_or_else(|| JobError::NotFound(id.to_string()))
     }
 
     pub async fn list(&self, filter: &ListFilter) -> Result<Vec<JobRecord>, JobError> {
-        self.inner.db.list(filter).await
+        self.inner.db.list(filter, now_ms()).await
     }
 
     /// Idempotent: cancels an enqueued job, flags a running one (it stops
     /// within one renewal, keeping its best result), leaves finished ones.
     pub async fn cancel(&self, id: &str) -> Result<JobRecord, JobError> {
+        let now = now_ms();
         let job = self
             .inner
             .db
-            .cancel(id, now_ms(), ms(self.inner.config.ttl))
+            .cancel(id, now, ms(self.inner.config.ttl))
             .await?
+            .filter(|j| !expired(j, now))
             .ok_or_else(|| JobError::NotFound(id.to_string()))?;
         if let Some(flag) = self.inner.local.lock().expect("lock").get(id) {
             flag.store(true, Ordering::Relaxed);
@@ -388,19 +393,28 @@ impl JobSystem {
 
     /// Forget a finished job and its artefacts; 409-style error while it runs.
     pub async fn delete(&self, id: &str) -> Result<(), JobError> {
-        self.inner.db.delete(id).await
+        // An expired job is already gone for clients: forget it, answer 404.
+        let gone = matches!(self.inner.db.get(id).await?, Some(j) if expired(&j, now_ms()));
+        self.inner.db.delete(id).await?;
+        if gone {
+            return Err(JobError::NotFound(id.to_string()));
+        }
+        Ok(())
     }
 
     /// A stored artefact of a job: (content type, bytes).
     pub async fn artefact(&self, id: &str, name: &str) -> Result<(String, Vec<u8>), JobError> {
-        self.inner
-            .db
-            .artefact(id, name)
-            .await?
-            .ok_or_else(|| JobError::ArtefactNotFound {
-                id: id.to_string(),
-                name: name.to_string(),
-            })
+        let missing = || JobError::ArtefactNotFound {
+            id: id.to_string(),
+            name: name.to_string(),
+        };
+        // Those of an expired job are gone with it.
+        match self.get(id).await {
+            Ok(_) => {}
+            Err(JobError::NotFound(_)) => return Err(missing()),
+            Err(e) => return Err(e),
+        }
+        self.inner.db.artefact(id, name).await?.ok_or_else(missing)
     }
 
     /// Start the workers (apalis) and the TTL sweeper on the current tokio
@@ -417,6 +431,11 @@ impl JobSystem {
                     Ok(_) => {}
                     Err(e) => tracing::warn!(error = %e, "TTL sweep failed"),
                 }
+                match sweeper.rescue_stranded().await {
+                    Ok(n) if n > 0 => tracing::warn!(jobs = n, "stranded jobs re-enqueued"),
+                    Ok(_) => {}
+                    Err(e) => tracing::warn!(error = %e, "stranded-job rescue failed"),
+                }
                 tokio::select! {
                     _ = shutdown.cancelled() => break,
                     _ = tokio::time::sleep(sweeper.inner.config.sweep_interval) => {}
@@ -424,6 +443,25 @@ impl JobSystem {
             }
         });
         tokio::spawn(async move { super::queue::run_workers(sys).await })
+    }
+
+    /// Re-enqueue processing jobs whose lease lapsed long ago: long past
+    /// the 4–6 s in which apalis re-delivers a dead worker's job, so their
+    /// queue task is gone and nothing else would ever run or end them.
+    async fn rescue_stranded(&self) -> Result<u64, JobError> {
+        let cfg = &self.inner.config;
+        let now = now_ms();
+        let stranded = ms(cfg.lease * 5 + cfg.heartbeat * 5);
+        self.inner
+            .db
+            .rescue_stranded(
+                now - stranded,
+                now,
+                &cfg.queue,
+                |id| serde_json::to_vec(id).expect("a string serialises"),
+                cfg.max_attempts,
+            )
+            .await
     }
 
     /// Stop taking jobs; running ones stop at their next check and are
@@ -447,6 +485,13 @@ impl JobSystem {
         let owner = self.inner.worker_id.clone();
         let mut waited = Duration::ZERO;
         let job = loop {
+            // Running here already: this delivery is a duplicate (a task
+            // re-enqueued from an earlier worker). Under load a renewal
+            // can come late and let the lease lapse; taking the job over
+            // from ourselves would spend an attempt and run it twice.
+            if self.inner.local.lock().expect("lock").contains_key(id) {
+                return Ok(());
+            }
             let now = now_ms();
             match self
                 .inner
@@ -462,7 +507,7 @@ impl JobSystem {
                         "Job interrupted too often",
                         500,
                         format!(
-                            "the job was interrupted {attempt} times; the limit is max_attempts = {}",
+                            "the job's worker stopped during each of its {attempt} runs; the limit is max_attempts = {}",
                             cfg.max_attempts
                         ),
                     );
@@ -503,7 +548,9 @@ impl JobSystem {
         let base_elapsed = job.progress.as_ref().map_or(0, |p| p.elapsed_ms);
         tracing::info!(job = %id, attempt = job.attempt, resume = ?resume.as_ref().map(|c| c.generation), "job started");
 
-        let cancel = Arc::new(AtomicBool::new(false));
+        // A cancel requested while no worker held the job (its worker died
+        // first): the run only collects the best result from the checkpoint.
+        let cancel = Arc::new(AtomicBool::new(job.cancel_requested));
         self.inner
             .local
             .lock()
@@ -550,7 +597,11 @@ impl JobSystem {
             });
         }
 
-        let mut stop = Stop::None;
+        let mut stop = if job.cancel_requested {
+            Stop::Canceled
+        } else {
+            Stop::None
+        };
         let mut last_written: Option<Progress> = None;
         let mut last_write = Instant::now() - cfg.progress_interval;
         let mut tick = tokio::time::interval(cfg.lease / 5);
@@ -637,30 +688,49 @@ impl JobSystem {
                 return Ok(());
             }
             (Stop::Shutdown, _) => {
-                // Leave it processing with a lapsed lease: the next worker
-                // takes it over at once, from the last checkpoint.
-                let _ = db
-                    .renew(&id, &owner, now_ms(), -ms(cfg.lease) - 1, progress.as_ref())
-                    .await;
-                return Err(JobError::Queue(
-                    "interrupted by shutdown; re-delivered to the next worker".into(),
-                ));
+                // Hand it to the next worker with a task of its own, which
+                // takes it at once from the last checkpoint; this delivery
+                // is done. Were it answered with an error instead, apalis
+                // would count an attempt, and once they ran out nothing
+                // would deliver the job again.
+                let args = serde_json::to_vec(&id).expect("a string serialises");
+                let handed = db
+                    .hand_over(
+                        &id,
+                        &owner,
+                        progress.as_ref(),
+                        now_ms(),
+                        &cfg.queue,
+                        args,
+                        cfg.max_attempts,
+                    )
+                    .await?;
+                tracing::info!(job = %id, handed, "shutdown: job handed over to the next worker");
+                return Ok(());
             }
             (Stop::None, Ok(out)) => (JobStatus::Succeeded, Some(out), None),
             (Stop::Canceled, out) => (JobStatus::Canceled, out.ok(), None),
-            (Stop::Deadline, out) => (
-                JobStatus::Failed,
-                out.ok(),
-                Some(JobProblem::new(
-                    "deadline_exceeded",
-                    "Deadline exceeded",
-                    504,
-                    format!(
-                        "the job ran longer than deadline_seconds = {}; its best result so far is kept",
-                        job.deadline_seconds
-                    ),
-                )),
-            ),
+            (Stop::Deadline, out) => {
+                // A plan has no partial result: say so rather than promise one.
+                let kept = if out.is_ok() {
+                    "its best result so far is kept"
+                } else {
+                    "it had no result yet"
+                };
+                (
+                    JobStatus::Failed,
+                    out.ok(),
+                    Some(JobProblem::new(
+                        "deadline_exceeded",
+                        "Deadline exceeded",
+                        504,
+                        format!(
+                            "the job ran longer than deadline_seconds = {}; {kept}",
+                            job.deadline_seconds
+                        ),
+                    )),
+                )
+            }
             (Stop::None, Err(RunFailure::Stopped)) => (
                 JobStatus::Failed,
                 None,
@@ -700,6 +770,11 @@ impl JobSystem {
         }
         Ok(())
     }
+}
+
+/// Past its TTL: gone for clients, whether or not the sweep has run.
+fn expired(job: &JobRecord, now_ms: i64) -> bool {
+    job.expires_ms.is_some_and(|t| t < now_ms)
 }
 
 /// A stable fingerprint of a normalised request, for Idempotency-Key.

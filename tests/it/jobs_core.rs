@@ -334,3 +334,226 @@ fn postgres_two_nodes_twenty_jobs_one_killed_each_succeeds_exactly_once() {
     }
     assert!(taken_over >= 1, "the killed node held no job");
 }
+
+/// A clean shutdown (SIGTERM) hands the running job to the next worker
+/// from its last checkpoint without spending an attempt, here or in
+/// apalis: with max_attempts = 1 the job survives two shutdowns and
+/// finishes on the third node, still on attempt 1.
+fn handover_on_clean_shutdown(url: &str) {
+    let config = JobsConfig {
+        max_attempts: 1,
+        ..fast_config()
+    };
+    let job = {
+        let mut a = Node::start(url, config.clone(), true);
+        let job = a.submit(30, 100);
+        a.wait(&job.id, T, |j| {
+            j.progress.as_ref().is_some_and(|p| p.generation >= 3)
+        });
+        a.shutdown();
+        job
+    };
+    {
+        let mut b = Node::start(url, config.clone(), true);
+        let before = b.get(&job.id).unwrap().progress.unwrap().generation;
+        b.wait(&job.id, T, |j| {
+            j.progress
+                .as_ref()
+                .is_some_and(|p| p.generation >= before + 3)
+        });
+        b.shutdown();
+    }
+    let c = Node::start(url, config, true);
+    let done = c.wait_terminal(&job.id, Duration::from_secs(60));
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+    assert_eq!(done.attempt, 1, "a shutdown is not an attempt");
+    assert_eq!(done.completions, 1);
+    let s = state_of(&done);
+    assert_eq!(s.history, (1..=30).collect::<Vec<u64>>(), "continuous");
+    assert_eq!(s.starts.len(), 3, "{s:?}");
+    assert!(s.starts[1] >= 2 && s.starts[2] > s.starts[1], "{s:?}");
+}
+
+#[test]
+fn sqlite_clean_shutdown_hands_the_job_over_without_spending_an_attempt() {
+    let dir = scratch();
+    handover_on_clean_shutdown(&sqlite_url(dir.path()));
+}
+
+#[test]
+fn postgres_clean_shutdown_hands_the_job_over_without_spending_an_attempt() {
+    let db = PgDatabase::new();
+    handover_on_clean_shutdown(&db.url);
+}
+
+/// A processing job whose queue task is gone (apalis gave up on it) is
+/// re-enqueued by the sweeper instead of staying `processing` forever.
+#[test]
+fn a_processing_job_without_a_queue_task_is_rescued() {
+    let dir = scratch();
+    let url = sqlite_url(dir.path());
+    let job = Node::start(&url, fast_config(), false).submit(5, 10);
+    let node = Node::start(&url, fast_config(), false);
+    node.block_on(async {
+        let pool = sqlx::SqlitePool::connect(&url).await.unwrap();
+        let long_ago = anistitch::jobs::now_ms() - 3_600_000;
+        sqlx::query(
+            "UPDATE anistitch_jobs SET status = 'processing', attempt = 1, \
+             lease_owner = 'gone', lease_until_ms = $2, started_ms = $2 WHERE id = $1",
+        )
+        .bind(&job.id)
+        .bind(long_ago)
+        .execute(&pool)
+        .await
+        .unwrap();
+        sqlx::query("DELETE FROM Jobs")
+            .execute(&pool)
+            .await
+            .unwrap();
+        pool.close().await;
+    });
+    drop(node);
+    let config = JobsConfig {
+        sweep_interval: Duration::from_millis(200),
+        ..fast_config()
+    };
+    let node = Node::start(&url, config, true);
+    let done = node.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+    assert_eq!(done.attempt, 2, "{done:#?}");
+}
+
+/// Cancel a running job, then its worker dies before it saw the cancel:
+/// the job ends `canceled` (not failed/interrupted), with the best result
+/// of its last checkpoint kept.
+fn cancel_then_crash(url: &str) {
+    let mut a = Node::start(url, fast_config(), true);
+    let job = a.submit(10_000, 50);
+    a.wait(&job.id, T, |j| {
+        j.progress.as_ref().is_some_and(|p| p.generation >= 5)
+    });
+    a.kill();
+    let b = Node::start(url, fast_config(), true);
+    let flagged = b.block_on(b.sys.cancel(&job.id)).unwrap();
+    assert!(flagged.cancel_requested);
+    let done = b.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Canceled, "{done:#?}");
+    assert_eq!(done.error, None, "{done:#?}");
+    assert_eq!(done.completions, 1);
+    let s = state_of(&done);
+    assert!(s.history.len() >= 5, "best so far kept: {s:?}");
+    assert_eq!(done.artefacts, vec!["history.json".to_string()]);
+}
+
+#[test]
+fn sqlite_cancel_then_crash_ends_canceled_with_the_best_so_far() {
+    let dir = scratch();
+    cancel_then_crash(&sqlite_url(dir.path()));
+}
+
+#[test]
+fn postgres_cancel_then_crash_ends_canceled_with_the_best_so_far() {
+    let db = PgDatabase::new();
+    cancel_then_crash(&db.url);
+}
+
+/// Many submissions at once never queue more than max_queued: the count
+/// and the insert are one serialised step.
+fn queue_bound_under_concurrency(url: &str) {
+    let config = JobsConfig {
+        max_queued: 3,
+        ..fast_config()
+    };
+    let node = Node::start(url, config, false);
+    let results = node.block_on(async {
+        let mut set = tokio::task::JoinSet::new();
+        for _ in 0..40 {
+            let sys = node.sys.clone();
+            set.spawn(async move { sys.submit(count_request(3, 10)).await });
+        }
+        set.join_all().await
+    });
+    let accepted = results.iter().filter(|r| r.is_ok()).count();
+    assert_eq!(accepted, 3, "{results:?}");
+    for r in &results {
+        if let Err(e) = r {
+            match e {
+                JobError::QueueFull { queued, limit } => assert_eq!((*queued, *limit), (3, 3)),
+                other => panic!("expected QueueFull, got {other:?}"),
+            }
+        }
+    }
+    let queued = node
+        .block_on(node.sys.list(&ListFilter {
+            status: Some(JobStatus::Enqueued),
+            limit: 100,
+            ..Default::default()
+        }))
+        .unwrap();
+    assert_eq!(queued.len(), 3);
+}
+
+#[test]
+fn sqlite_queue_bound_holds_under_concurrent_submissions() {
+    let dir = scratch();
+    queue_bound_under_concurrency(&sqlite_url(dir.path()));
+}
+
+#[test]
+fn postgres_queue_bound_holds_under_concurrent_submissions() {
+    let db = PgDatabase::new();
+    queue_bound_under_concurrency(&db.url);
+}
+
+/// Past its TTL a job is gone at once, not only after the next sweep.
+#[test]
+fn an_expired_job_is_not_found_before_the_sweep() {
+    let dir = scratch();
+    let config = JobsConfig {
+        ttl: Duration::from_millis(1500),
+        sweep_interval: Duration::from_secs(3600),
+        ..fast_config()
+    };
+    let node = Node::start(&sqlite_url(dir.path()), config, true);
+    let job = node.submit(2, 10);
+    let done = node.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Succeeded);
+    node.block_on(node.sys.artefact(&job.id, "history.json"))
+        .unwrap();
+    let wait = done.expires_ms.unwrap() - anistitch::jobs::now_ms() + 100;
+    std::thread::sleep(Duration::from_millis(wait.max(0) as u64));
+    assert!(matches!(node.get(&job.id), Err(JobError::NotFound(_))));
+    assert!(matches!(
+        node.block_on(node.sys.artefact(&job.id, "history.json")),
+        Err(JobError::ArtefactNotFound { .. })
+    ));
+    assert!(matches!(
+        node.block_on(node.sys.cancel(&job.id)),
+        Err(JobError::NotFound(_))
+    ));
+    let all = node
+        .block_on(node.sys.list(&ListFilter {
+            limit: 10,
+            ..Default::default()
+        }))
+        .unwrap();
+    assert!(all.is_empty(), "{all:#?}");
+}
+
+/// A job with no partial result that runs past its deadline does not
+/// promise a kept result it does not have.
+#[test]
+fn a_deadline_without_a_result_says_so() {
+    let dir = scratch();
+    let node = Node::start(&sqlite_url(dir.path()), fast_config(), true);
+    let mut req = count_request(1, 1);
+    req.kind = anistitch::jobs::JobKind::Plan;
+    req.deadline_seconds = Some(1);
+    let job = node.submit_req(req).unwrap();
+    let done = node.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Failed);
+    assert_eq!(done.result, None);
+    let err = done.error.unwrap();
+    assert_eq!(err.code, "deadline_exceeded");
+    assert!(err.detail.contains("no result yet"), "{}", err.detail);
+}

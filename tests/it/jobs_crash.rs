@@ -57,6 +57,24 @@ impl Node {
         Node { child, base }
     }
 
+    /// SIGINT: the graceful shutdown `anistitch serve` also does on
+    /// SIGTERM; waits for the process to exit.
+    fn interrupt(&mut self) {
+        let status = Command::new("kill")
+            .args(["-INT", &self.child.id().to_string()])
+            .status()
+            .expect("kill -INT");
+        assert!(status.success());
+        let t0 = Instant::now();
+        while self.child.try_wait().expect("try_wait").is_none() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "no exit after SIGINT"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
     /// SIGKILL: no shutdown, no lease release, nothing flushed.
     fn kill9(&mut self) {
         self.child.kill().expect("kill -9");
@@ -187,6 +205,47 @@ async fn kill_9_mid_optimization_then_restart_resumes_from_checkpoint() {
         .await
         .unwrap();
     assert_eq!(n, 1);
+}
+
+/// Graceful restarts while a job runs hand it to the next worker from its
+/// checkpoint and never use up an attempt: after more restarts than
+/// max_attempts (3) it still finishes, on attempt 1, generations continuous.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn graceful_restarts_hand_the_job_over_without_using_up_attempts() {
+    let dir = scratch();
+    let c = reqwest::Client::new();
+    let mut node = Node::start(dir.path(), None);
+    let job = post(
+        &c,
+        &node.base,
+        json!({"kind": "optimize", "generations": 60, "ms_per_generation": 100}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    for _ in 0..4 {
+        // From what the last node handed over: progress past it is this
+        // node's own.
+        let from = get(&c, &node.base, &id).await["progress"]["generation"]
+            .as_u64()
+            .unwrap_or(0);
+        let j = wait(&c, &node.base, &id, Duration::from_secs(30), |j| {
+            j["progress"]["generation"].as_u64() >= Some(from + 3)
+        })
+        .await;
+        assert_eq!(j["status"], "processing", "{j:#}");
+        node.interrupt();
+        node = Node::start(dir.path(), None);
+    }
+    let done = wait(&c, &node.base, &id, Duration::from_secs(60), terminal).await;
+    assert_eq!(done["status"], "succeeded", "{done:#}");
+    assert_eq!(done["attempt"], 1, "{done:#}");
+    let (hist, starts) = history(&c, &node.base, &id).await;
+    assert_eq!(
+        hist,
+        (1..=60).collect::<Vec<u64>>(),
+        "generations continuous"
+    );
+    assert_eq!(starts.len(), 5, "{starts:?}");
 }
 
 /// A fresh PostgreSQL database on the local server (trust auth), dropped

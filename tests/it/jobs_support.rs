@@ -100,6 +100,31 @@ impl JobRunner for CountRunner {
     }
 }
 
+/// A `plan`-kind runner with no partial result: it runs until told to stop,
+/// then has nothing to keep.
+pub struct StallRunner;
+
+impl JobRunner for StallRunner {
+    fn kind(&self) -> JobKind {
+        JobKind::Plan
+    }
+
+    fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
+        Ok(input)
+    }
+
+    fn planned_generations(&self, _input: &JobInput) -> u64 {
+        1
+    }
+
+    fn run(&self, _input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure> {
+        while !ctx.cancel.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Err(RunFailure::Stopped)
+    }
+}
+
 /// A fresh PostgreSQL database on 127.0.0.1:5432, dropped with the guard.
 pub struct PgDatabase {
     pub url: String,
@@ -170,21 +195,41 @@ pub fn fast_config() -> JobsConfig {
 pub struct Node {
     pub rt: Option<tokio::runtime::Runtime>,
     pub sys: JobSystem,
+    /// The workers and sweeper, when started.
+    workers: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl Node {
     pub fn start(url: &str, config: JobsConfig, run_workers: bool) -> Node {
         let rt = rt();
-        let sys = rt.block_on(async {
+        let (sys, workers) = rt.block_on(async {
             let db = JobDb::connect(url).await.expect("connect");
             db.migrate().await.expect("migrate");
-            let sys = JobSystem::new(db, config, vec![Arc::new(CountRunner)]).expect("system");
-            if run_workers {
-                sys.start();
-            }
-            sys
+            let runners: Vec<Arc<dyn JobRunner>> =
+                vec![Arc::new(CountRunner), Arc::new(StallRunner)];
+            let sys = JobSystem::new(db, config, runners).expect("system");
+            let workers = run_workers.then(|| sys.start());
+            (sys, workers)
         });
-        Node { rt: Some(rt), sys }
+        Node {
+            rt: Some(rt),
+            sys,
+            workers,
+        }
+    }
+
+    /// Shut down cleanly, like SIGTERM: running jobs are handed over and
+    /// the workers have stopped when this returns.
+    pub fn shutdown(&mut self) {
+        self.sys.shutdown();
+        if let Some(w) = self.workers.take() {
+            self.block_on(async {
+                tokio::time::timeout(Duration::from_secs(20), w)
+                    .await
+                    .expect("workers stop within 20 s")
+                    .expect("workers task");
+            });
+        }
     }
 
     pub fn block_on<F: Future>(&self, f: F) -> F::Output {

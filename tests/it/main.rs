@@ -21,5 +21,6 @@ mod jobs_api;
 mod jobs_core;
 mod jobs_crash;
 mod jobs_optimize;
+mod jobs_plan;
 mod jobs_support;
 mod support;

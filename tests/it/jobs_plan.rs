@@ -1,0 +1,296 @@
+//! Requests to the real job kinds over HTTP, checked as `POST /v1/plans`
+//! checks them: a plan job honours `params.fabric_mm`, decodes under the
+//! server's image limits, refuses examples of the wrong kind, more points
+//! than density pixels and keys given twice; and every bad-input problem
+//! names the field and the limit it broke.
+
+use crate::api_support::{TestApp, problem, spawn_app};
+use crate::jobs_support::fast_config;
+use anistitch::maps::examples;
+use serde_json::{Value, json};
+use std::time::{Duration, Instant};
+
+async fn post(app: &TestApp, body: Value) -> reqwest::Response {
+    post_raw(app, &body.to_string()).await
+}
+
+async fn post_raw(app: &TestApp, body: &str) -> reqwest::Response {
+    app.client
+        .post(app.url("/v1/jobs"))
+        .header("content-type", "application/json")
+        .body(body.to_string())
+        .send()
+        .await
+        .unwrap()
+}
+
+async fn post_form(app: &TestApp, form: reqwest::multipart::Form) -> reqwest::Response {
+    app.client
+        .post(app.url("/v1/jobs"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap()
+}
+
+fn png_part(bytes: Vec<u8>) -> reqwest::multipart::Part {
+    reqwest::multipart::Part::bytes(bytes)
+        .file_name("map.png")
+        .mime_str("image/png")
+        .unwrap()
+}
+
+async fn get_json(app: &TestApp, path: &str) -> Value {
+    let r = app.client.get(app.url(path)).send().await.unwrap();
+    assert_eq!(r.status(), 200, "GET {path}");
+    r.json().await.unwrap()
+}
+
+/// The plan.json of a plan job that ran to success.
+async fn planned(app: &TestApp, res: reqwest::Response) -> Value {
+    assert_eq!(res.status(), 202, "{}", res.text().await.unwrap());
+    let job: Value = res.json().await.unwrap();
+    let id = job["id"].as_str().unwrap();
+    let t0 = Instant::now();
+    loop {
+        let j = get_json(app, &format!("/v1/jobs/{id}")).await;
+        match j["status"].as_str().unwrap() {
+            "succeeded" => break,
+            "enqueued" | "processing" => {}
+            _ => panic!("{j:#}"),
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "{j:#}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    get_json(app, &format!("/v1/jobs/{id}/result/plan.json")).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn plan_job_honours_params_fabric_mm() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let fabric = json!({"width_mm": 300.0, "height_mm": 300.0});
+    let inside = json!({"kind": "plan", "density_example": "gradient",
+        "params": {"points": 300, "seed": 1, "fabric_mm": fabric}});
+    let doc = planned(&app, post(&app, inside).await).await;
+    assert_eq!(doc["fabric_mm"], fabric, "params.fabric_mm is the fabric");
+    assert_eq!(doc["params"]["fabric_mm"], fabric);
+    // The top-level spelling still works, and both alike are one fabric.
+    let top = json!({"kind": "plan", "density_example": "gradient",
+        "fabric_mm": fabric, "params": {"points": 300, "seed": 1}});
+    assert_eq!(
+        planned(&app, post(&app, top).await).await["fabric_mm"],
+        fabric
+    );
+    let both = json!({"kind": "plan", "density_example": "gradient", "fabric_mm": fabric,
+        "params": {"points": 300, "seed": 1, "fabric_mm": fabric}});
+    assert_eq!(post(&app, both).await.status(), 202);
+    // Two fabrics that disagree are refused, naming the field.
+    let clash = json!({"kind": "plan", "density_example": "gradient",
+        "fabric_mm": {"width_mm": 120.0, "height_mm": 80.0},
+        "params": {"points": 300, "fabric_mm": fabric}});
+    let p = problem(post(&app, clash).await, 422).await;
+    assert_eq!(p["field"], "fabric_mm", "{p:#}");
+    assert!(p["limit"].is_string(), "{p:#}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn plan_job_decodes_under_the_servers_image_limits() {
+    let app = spawn_app(|c| {
+        c.jobs = fast_config();
+        c.limits.decode.max_width = 128;
+        c.limits.decode.max_height = 128;
+    })
+    .await;
+    let params = json!({"kind": "plan", "params": {"points": 300}}).to_string();
+    let big = examples::png("gradient", 512).unwrap();
+    let form = reqwest::multipart::Form::new()
+        .text("params", params.clone())
+        .part("density", png_part(big.clone()));
+    let p = problem(post_form(&app, form).await, 422).await;
+    assert_eq!(p["field"], "density", "{p:#}");
+    assert_eq!(p["limit"], "128x128 px", "{p:#}");
+    // /v1/plans answers the same upload the same way.
+    let form = reqwest::multipart::Form::new()
+        .text("params", r#"{"points": 300}"#)
+        .part("density", png_part(big));
+    let r = app
+        .client
+        .post(app.url("/v1/plans"))
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(problem(r, 422).await["limit"], "128x128 px");
+    // Examples render within the limits, and a larger size is refused.
+    let ok = json!({"kind": "plan", "density_example": "gradient", "params": {"points": 300}});
+    assert_eq!(post(&app, ok).await.status(), 202);
+    let p = problem(
+        post(
+            &app,
+            json!({"kind": "plan", "density_example": "gradient", "example_size": 256}),
+        )
+        .await,
+        422,
+    )
+    .await;
+    assert_eq!(p["field"], "example_size", "{p:#}");
+    assert_eq!(p["limit"], "1..=128 px", "{p:#}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn plan_job_validation_matches_plans() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    for (body, field) in [
+        (
+            json!({"kind": "plan", "density_example": "horizontal"}),
+            "density_example",
+        ),
+        (
+            json!({"kind": "plan", "density_example": "gradient", "direction_example": "gradient"}),
+            "direction_example",
+        ),
+        (
+            json!({"kind": "plan", "density_example": "no-such-map"}),
+            "density_example",
+        ),
+    ] {
+        let p = problem(post(&app, body.clone()).await, 422).await;
+        assert_eq!(p["field"], field, "{body}: {p:#}");
+        assert!(p["limit"].as_str().is_some_and(|l| !l.is_empty()), "{p:#}");
+    }
+    // More points than density pixels.
+    let form = reqwest::multipart::Form::new()
+        .text(
+            "params",
+            json!({"kind": "plan", "params": {"points": 100_000}}).to_string(),
+        )
+        .part("density", png_part(examples::png("gradient", 64).unwrap()));
+    let p = problem(post_form(&app, form).await, 422).await;
+    assert_eq!(p["field"], "params.points", "{p:#}");
+    assert!(
+        p["limit"]
+            .as_str()
+            .unwrap()
+            .contains("one point per density-map pixel"),
+        "{p:#}"
+    );
+    // A key twice is refused, naming it, wherever it is.
+    for (raw, field) in [
+        (
+            r#"{"kind":"plan","density_example":"gradient","params":{"points":300,"points":5}}"#,
+            "params.points",
+        ),
+        (r#"{"kind":"plan","kind":"nope"}"#, "kind"),
+    ] {
+        let p = problem(post_raw(&app, raw).await, 422).await;
+        assert_eq!(p["field"], field, "{raw}: {p:#}");
+        assert!(
+            p["detail"].as_str().unwrap().contains("duplicate field"),
+            "{p:#}"
+        );
+    }
+    // So is a `params` part sent twice, like a `density` part.
+    let form = reqwest::multipart::Form::new()
+        .text(
+            "params",
+            json!({"kind": "plan", "params": {"points": 300}}).to_string(),
+        )
+        .text(
+            "params",
+            json!({"kind": "plan", "params": {"points": 5}}).to_string(),
+        )
+        .part("density", png_part(examples::png("gradient", 64).unwrap()));
+    let p = problem(post_form(&app, form).await, 400).await;
+    assert_eq!(p["field"], "params", "{p:#}");
+    let list = get_json(&app, "/v1/jobs").await;
+    assert_eq!(
+        list["jobs"].as_array().unwrap().len(),
+        0,
+        "nothing enqueued"
+    );
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn job_problems_carry_the_field_and_its_limit() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let plan =
+        |params: Value| json!({"kind": "plan", "density_example": "gradient", "params": params});
+    for (body, field, limit) in [
+        (
+            json!({"kind": "optimize", "scenario": "table", "generations": 0}),
+            "generations",
+            "1..=100000",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "population": 1}),
+            "population",
+            "2..=10000",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "k": 99}),
+            "k",
+            "1..=16",
+        ),
+        (
+            json!({"kind": "optimize", "scenario": "table", "deadline_seconds": 0}),
+            "deadline_seconds",
+            "1..=21600 s",
+        ),
+        (
+            json!({"kind": "plan", "density_example": "gradient", "example_size": 0}),
+            "example_size",
+            "1..=2048 px",
+        ),
+        (plan(json!({"points": 0})), "params.points", "1..=1000000"),
+        (
+            json!({"kind": "calibrate", "omegas": [2.0]}),
+            "omegas",
+            "[0, 1]",
+        ),
+        (
+            json!({"kind": "calibrate", "alpha_beta": []}),
+            "alpha_beta",
+            "1..=64 values",
+        ),
+    ] {
+        let p = problem(post(&app, body.clone()).await, 422).await;
+        assert_eq!(p["field"], field, "{body}: {p:#}");
+        assert_eq!(p["limit"], limit, "{body}: {p:#}");
+    }
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn list_query_problems_name_the_parameter() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    for (query, status, field) in [
+        ("limit=abc", 422, "limit"),
+        ("limit=-1", 422, "limit"),
+        ("limit=0", 422, "limit"),
+        ("bogus=1", 400, "bogus"),
+        ("status=failed&status=canceled", 400, "status"),
+    ] {
+        let r = app
+            .client
+            .get(app.url(&format!("/v1/jobs?{query}")))
+            .send()
+            .await
+            .unwrap();
+        let p = problem(r, status).await;
+        assert_eq!(p["field"], field, "{query}: {p:#}");
+        if status == 422 {
+            assert_eq!(p["limit"], "1..=100", "{query}: {p:#}");
+        }
+    }
+    let ok = app
+        .client
+        .get(app.url("/v1/jobs?limit=5&status=failed"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(ok.status(), 200);
+    app.stop().await;
+}
