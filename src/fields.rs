@@ -93,6 +93,81 @@ pub fn say_once(names: &[&str], message: impl std::fmt::Display) -> String {
         .map_or_else(|| message.clone(), str::to_string)
 }
 
+/// The path (`params.points`, `terms[2].weight`) of the first key given
+/// twice within one object of the JSON document `bytes`, if any.
+/// `serde_json::Value` keeps the last of them without a word, so a
+/// document read through it can mean something else than its sender
+/// thought; typed readers refuse them (`duplicate field`), and readers of
+/// `Value`s call this first to do the same.
+pub fn first_duplicate_key(bytes: &[u8]) -> Result<Option<String>, serde_json::Error> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let dup = serde::de::DeserializeSeed::deserialize(DuplicateKeys(String::new()), &mut de)?;
+    de.end()?;
+    Ok(dup)
+}
+
+/// Walks a JSON value and finds the path of the first key repeated
+/// within one object.
+struct DuplicateKeys(String);
+
+impl<'de> serde::de::DeserializeSeed<'de> for DuplicateKeys {
+    type Value = Option<String>;
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for DuplicateKeys {
+    type Value = Option<String>;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_str<E>(self, _: &str) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_unit<E>(self) -> Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        let mut first = None;
+        let mut i = 0;
+        while let Some(dup) = seq.next_element_seed(DuplicateKeys(format!("{}[{i}]", self.0)))? {
+            first = first.or(dup);
+            i += 1;
+        }
+        Ok(first)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+        let mut first = None;
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            let path = if self.0.is_empty() {
+                key.clone()
+            } else {
+                format!("{}.{key}", self.0)
+            };
+            if !seen.insert(key) && first.is_none() {
+                first = Some(path.clone());
+            }
+            let inner = map.next_value_seed(DuplicateKeys(path))?;
+            first = first.or(inner);
+        }
+        Ok(first)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -117,6 +192,27 @@ mod tests {
 
     fn path_of(v: serde_json::Value) -> String {
         from_value::<Outer>(v).unwrap_err().path
+    }
+
+    #[test]
+    fn duplicate_keys_are_found_at_any_depth_with_their_path() {
+        let dup = |s: &str| first_duplicate_key(s.as_bytes()).unwrap();
+        assert_eq!(dup(r#"{"a": 1, "b": {"c": [1, {"d": 2}]}}"#), None);
+        assert_eq!(
+            dup(r#"{"kind": "plan", "kind": "x"}"#).as_deref(),
+            Some("kind")
+        );
+        assert_eq!(
+            dup(r#"{"params": {"points": 3, "seed": 1, "points": 5}}"#).as_deref(),
+            Some("params.points")
+        );
+        assert_eq!(
+            dup(r#"{"terms": [{"w": 1}, {"w": 1, "w": 2}]}"#).as_deref(),
+            Some("terms[1].w")
+        );
+        // The same key in two objects is no duplicate.
+        assert_eq!(dup(r#"[{"w": 1}, {"w": 2}]"#), None);
+        assert!(first_duplicate_key(b"{\"a\": ").is_err());
     }
 
     #[test]

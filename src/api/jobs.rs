@@ -419,10 +419,7 @@ fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiErro
         ApiError::bad_request("malformed_json", Some(part), format!("{part}: {e}"))
     };
     let v: serde_json::Value = serde_json::from_slice(bytes).map_err(malformed)?;
-    let mut de = serde_json::Deserializer::from_slice(bytes);
-    let dup = serde::de::DeserializeSeed::deserialize(DuplicateKeys(String::new()), &mut de)
-        .map_err(malformed)?;
-    if let Some(path) = dup {
+    if let Some(path) = crate::fields::first_duplicate_key(bytes).map_err(malformed)? {
         let key = path.rsplit('.').next().unwrap_or(&path).to_string();
         return Err(JobError::out_of_limit(
             path,
@@ -432,68 +429,6 @@ fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiErro
         .into());
     }
     Ok(v)
-}
-
-/// Walks a JSON value and finds the path (`params.points`,
-/// `alpha_beta[0]`) of the first key repeated within one object.
-struct DuplicateKeys(String);
-
-impl<'de> serde::de::DeserializeSeed<'de> for DuplicateKeys {
-    type Value = Option<String>;
-    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
-        d.deserialize_any(self)
-    }
-}
-
-impl<'de> serde::de::Visitor<'de> for DuplicateKeys {
-    type Value = Option<String>;
-    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str("a JSON value")
-    }
-    fn visit_bool<E>(self, _: bool) -> Result<Self::Value, E> {
-        Ok(None)
-    }
-    fn visit_i64<E>(self, _: i64) -> Result<Self::Value, E> {
-        Ok(None)
-    }
-    fn visit_u64<E>(self, _: u64) -> Result<Self::Value, E> {
-        Ok(None)
-    }
-    fn visit_f64<E>(self, _: f64) -> Result<Self::Value, E> {
-        Ok(None)
-    }
-    fn visit_str<E>(self, _: &str) -> Result<Self::Value, E> {
-        Ok(None)
-    }
-    fn visit_unit<E>(self) -> Result<Self::Value, E> {
-        Ok(None)
-    }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
-        let mut first = None;
-        let mut i = 0;
-        while let Some(dup) = seq.next_element_seed(DuplicateKeys(format!("{}[{i}]", self.0)))? {
-            first = first.or(dup);
-            i += 1;
-        }
-        Ok(first)
-    }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
-        let mut first = None;
-        let mut seen = std::collections::HashSet::new();
-        while let Some(key) = map.next_key::<String>()? {
-            let path = if self.0.is_empty() {
-                key.clone()
-            } else {
-                format!("{}.{key}", self.0)
-            };
-            if !seen.insert(key) && first.is_none() {
-                first = Some(path.clone());
-            }
-            let inner = map.next_value_seed(DuplicateKeys(path))?;
-            first = first.or(inner);
-        }
-        Ok(first)
-    }
 }
 
 fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, JobsApiError> {

@@ -474,6 +474,10 @@ impl DesignScenario {
                 format!("not a preset ({}) nor valid JSON: {e}", PRESETS.join(", ")),
             )
         })?;
+        if let Ok(Some(path)) = crate::fields::first_duplicate_key(text.as_bytes()) {
+            let key = path.rsplit('.').next().unwrap_or(&path).to_string();
+            return Err(err(path, format!("duplicate field `{key}`")));
+        }
         Self::from_value(v)
     }
 
@@ -1412,6 +1416,11 @@ mod tests {
         let e = DesignScenario::load("chair").unwrap_err();
         assert_eq!(e.field, "scenario");
         assert!(e.message.contains("table"), "{e}");
+        // A key twice: refused, not read as the last one.
+        let e = DesignScenario::load(r#"{"name": "a", "cloth": {"k_base": 5, "k_base": 9}}"#)
+            .unwrap_err();
+        assert_eq!(e.field, "cloth.k_base");
+        assert!(e.message.contains("duplicate"), "{e}");
     }
 
     #[test]
