@@ -55,6 +55,14 @@ proptest! {
             placement: Placement::CentreFabric { width_mm: 100.0, height_mm: 100.0 },
             ..Default::default()
         };
+        if events.iter().all(|e| e.kind != NeedleKind::Stitch) {
+            // Travel only: no machine file sews nothing, the override or not.
+            prop_assert_eq!(
+                export::export(&events, Format::Dst, &cfg).unwrap_err(),
+                export::ExportError::NoStitches { events: events.len() }
+            );
+            return Ok(());
+        }
         let out = export::export(&events, Format::Dst, &cfg).unwrap();
         let d = dst::read(&out.bytes).unwrap();
         let got = reader_path(&d);
