@@ -106,6 +106,13 @@ pub fn first_duplicate_key(bytes: &[u8]) -> Result<Option<String>, serde_json::E
     Ok(dup)
 }
 
+/// The message for a key given twice at `path` (`params.points` →
+/// "duplicate field `points`", as serde's typed readers say it).
+pub fn duplicate_key_message(path: &str) -> String {
+    let key = path.rsplit('.').next().unwrap_or(path);
+    format!("duplicate field `{key}`")
+}
+
 /// Walks a JSON value and finds the path of the first key repeated
 /// within one object.
 struct DuplicateKeys(String);

@@ -420,13 +420,8 @@ fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiErro
     };
     let v: serde_json::Value = serde_json::from_slice(bytes).map_err(malformed)?;
     if let Some(path) = crate::fields::first_duplicate_key(bytes).map_err(malformed)? {
-        let key = path.rsplit('.').next().unwrap_or(&path).to_string();
-        return Err(JobError::out_of_limit(
-            path,
-            "each field at most once",
-            format!("duplicate field `{key}`"),
-        )
-        .into());
+        let message = crate::fields::duplicate_key_message(&path);
+        return Err(JobError::out_of_limit(path, "each field at most once", message).into());
     }
     Ok(v)
 }

@@ -475,8 +475,8 @@ impl DesignScenario {
             )
         })?;
         if let Ok(Some(path)) = crate::fields::first_duplicate_key(text.as_bytes()) {
-            let key = path.rsplit('.').next().unwrap_or(&path).to_string();
-            return Err(err(path, format!("duplicate field `{key}`")));
+            let message = crate::fields::duplicate_key_message(&path);
+            return Err(err(path, message));
         }
         Self::from_value(v)
     }

@@ -293,9 +293,7 @@ impl JobDb {
         max_queued: u64,
     ) -> Result<(), JobError> {
         let progress = serde_json::to_string(job.progress).expect("progress serialises");
-        let task = apalis::prelude::TaskBuilder::new(task_args)
-            .max_attempts(max_attempts as usize)
-            .build();
+        let task = new_task(task_args, max_attempts);
         let count = "SELECT COUNT(*) FROM anistitch_jobs WHERE status = 'enqueued'";
         let insert = "INSERT INTO anistitch_jobs (id, kind, status, payload, fingerprint, \
             idempotency_key, created_ms, deadline_seconds, progress) \
@@ -524,9 +522,7 @@ impl JobDb {
         max_attempts: u32,
     ) -> Result<bool, JobError> {
         let progress = progress.map(|p| serde_json::to_string(p).expect("progress serialises"));
-        let task = apalis::prelude::TaskBuilder::new(task_args)
-            .max_attempts(max_attempts as usize)
-            .build();
+        let task = new_task(task_args, max_attempts);
         let q = "UPDATE anistitch_jobs SET lease_owner = NULL, lease_until_ms = $3, \
                  progress = COALESCE($4, progress), revision = revision + 1 \
                  WHERE id = $1 AND lease_owner = $2 AND status = 'processing'";
@@ -570,9 +566,7 @@ impl JobDb {
             on_pool!(self, p => sqlx::query_scalar(find).bind(before_ms).fetch_all(p).await?);
         let mut n = 0;
         for id in ids {
-            let task = apalis::prelude::TaskBuilder::new(task_args(&id))
-                .max_attempts(max_attempts as usize)
-                .build();
+            let task = new_task(task_args(&id), max_attempts);
             let pushed = on_pool!(self, p => {
                 let mut tx = p.begin().await?;
                 let hit = sqlx::query(touch).bind(&id).bind(now_ms).bind(before_ms)
@@ -831,4 +825,11 @@ async fn push_task<T: PushTask>(
     task: apalis::prelude::Task<Vec<u8>>,
 ) -> Result<(), JobError> {
     tx.push_one(queue, task).await
+}
+
+/// A queue task for a job, with apalis' own retry count set to ours.
+fn new_task(args: Vec<u8>, max_attempts: u32) -> apalis::prelude::Task<Vec<u8>> {
+    apalis::prelude::TaskBuilder::new(args)
+        .max_attempts(max_attempts as usize)
+        .build()
 }
