@@ -795,7 +795,16 @@ fn links(id: &str, with_reversed: bool) -> PlanLinks {
 
 /// The problem a refused machine file answers with.
 fn refused_problem(r: &plan_run::RefusedFile) -> Problem {
-    let detail = r.error.to_string();
+    // The library's message ends in how its callers override the check
+    // (`allow_limit_violations`), which the service does not offer: a
+    // machine file that breaks a limit is never served.
+    let detail = match &r.error {
+        crate::export::ExportError::Refused { first, more, .. } => format!(
+            "refused: {first}{more}; plan again with limits the design keeps \
+             (params.limits, or a smaller fabric_mm for the hoop)"
+        ),
+        other => other.to_string(),
+    };
     // Violations start with the limit's name (`max_penetrations: …`).
     let limit_field = match &r.error {
         crate::export::ExportError::Refused { first, .. } => first

@@ -179,11 +179,28 @@ pub fn problem(
         type_: format!("/problems/{}", code.replace('_', "-")),
         title: status.canonical_reason().unwrap_or("Error").to_string(),
         status: status.as_u16(),
-        detail,
+        detail: bounded(detail, MAX_DETAIL_CHARS),
         code: code.to_string(),
-        field,
+        field: field.map(|f| bounded(f, MAX_FIELD_CHARS)),
         limit,
     }
+}
+
+/// Longest `detail` a problem carries, in characters. Details quote the
+/// input (an unknown key, a field path), and an error body must not grow
+/// with it: a 500 KB key once made a 1.5 MB problem.
+pub const MAX_DETAIL_CHARS: usize = 2000;
+
+/// Longest `field` a problem carries, in characters.
+pub const MAX_FIELD_CHARS: usize = 200;
+
+/// `s` cut to at most `max` characters, saying how much was cut.
+fn bounded(s: String, max: usize) -> String {
+    let Some((cut, _)) = s.char_indices().nth(max) else {
+        return s;
+    };
+    let rest = s.len() - cut;
+    format!("{}… ({rest} more bytes)", &s[..cut])
 }
 
 /// Render a problem document as a response.

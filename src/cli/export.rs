@@ -15,9 +15,9 @@ use std::path::{Path, PathBuf};
 pub struct ExportArgs {
     /// The plan (plan.json written by `anistitch plan`).
     pub plan: PathBuf,
-    /// dst, pes, exp, jef, csv or svg.
+    /// dst, pes, exp, jef, csv or svg (default: the --out file's extension).
     #[arg(long)]
-    pub format: String,
+    pub format: Option<String>,
     /// Output file.
     #[arg(long)]
     pub out: PathBuf,
@@ -181,7 +181,7 @@ enum FabricMm {
 const PLAN_VERSIONS: [u32; 1] = [1];
 
 pub fn run(a: ExportArgs) -> CliResult {
-    let format: Format = a.format.parse().map_err(|e| CliError::new("--format", e))?;
+    let format = out_format(a.format.as_deref(), &a.out)?;
     let bytes = read_input("PLAN", &a.plan)?;
     let plan: PlanFile = serde_json::from_slice(&bytes).map_err(|e| {
         CliError::new(
@@ -207,6 +207,44 @@ pub fn run(a: ExportArgs) -> CliResult {
     write_output("--out", &a.out, &out.bytes)?;
     print_report(&a.out, format, &out.report);
     Ok(())
+}
+
+/// The format to write: `--format`, or the `--out` file's extension. An
+/// extension naming another of our formats is refused, since a machine
+/// reads a file by its extension and would misread it (`--format pes
+/// --out a.dst`); other extensions (`a.bin`, none) are the user's choice.
+fn out_format(flag: Option<&str>, out: &Path) -> Result<Format, CliError> {
+    let by_name = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .and_then(|e| e.parse::<Format>().ok());
+    let Some(flag) = flag else {
+        return by_name.ok_or_else(|| {
+            CliError::new(
+                "--format",
+                format!(
+                    "{} does not end in .dst, .pes, .exp, .jef, .csv or .svg; \
+                     say which format to write with --format",
+                    out.display()
+                ),
+            )
+        });
+    };
+    let format: Format = flag.parse().map_err(|e| CliError::new("--format", e))?;
+    match by_name {
+        Some(named) if named != format => Err(CliError::new(
+            "--out",
+            format!(
+                "{} names a .{} file but --format is {}; a machine reads a file by its \
+                 extension, so end --out in .{} or leave --format out",
+                out.display(),
+                named.extension(),
+                format.extension(),
+                format.extension()
+            ),
+        )),
+        _ => Ok(format),
+    }
 }
 
 /// One summary block of a written file's safety report.

@@ -161,6 +161,7 @@ pub fn run(a: OptimizeArgs) -> CliResult {
             OptimizeError::ResumeMethod { .. }
             | OptimizeError::ResumeDimension { .. }
             | OptimizeError::ResumeMismatch { .. } => CliError::new("--resume", e),
+            OptimizeError::NoFiniteValue { .. } => CliError::new("--scenario", e),
             other => CliError::new("--method", other),
         })?
     };

@@ -56,7 +56,9 @@ pub struct PlanArgs {
     /// Neighbour radius in mm.
     #[arg(long, allow_negative_numbers = true)]
     radius: Option<f64>,
-    /// No-go boundaries: JSON list of polylines, each a list of [x, y] mm.
+    /// No-go boundaries: a JSON list of polylines, each a list of [x, y] mm,
+    /// in a file or inline (a value starting with `[`, e.g.
+    /// '[[[50,10],[50,90]]]').
     #[arg(long)]
     boundaries: Option<PathBuf>,
     /// Fabric size in mm, WIDTHxHEIGHT.
@@ -203,7 +205,14 @@ pub fn run(a: PlanArgs) -> CliResult {
         params.limits.max_penetrations = v;
     }
     if let Some(path) = &a.boundaries {
-        let bytes = read_input("--boundaries", path)?;
+        // Inline JSON: a polyline list always starts with `[`, and a file
+        // of that name, however unlikely, still wins.
+        let text = path.to_string_lossy();
+        let bytes = if text.trim_start().starts_with('[') && !path.exists() {
+            text.as_bytes().to_vec()
+        } else {
+            read_input("--boundaries", path)?
+        };
         params.boundaries = serde_json::from_slice(&bytes).map_err(|e| {
             CliError::new(
                 "--boundaries",

@@ -212,9 +212,20 @@ pub fn run(a: ServeArgs) -> CliResult {
         .build()
         .map_err(|e| CliError::new("serve", format!("cannot start the runtime: {e}")))?;
     rt.block_on(async move {
-        let state = api::AppState::new(cfg.clone())
-            .await
-            .map_err(|e| CliError::new("--data", e))?;
+        let state = api::AppState::new(cfg.clone()).await.map_err(|e| {
+            // Plans and jobs live in --database when one is given, and in
+            // the SQLite file under --data otherwise.
+            let arg = match &e {
+                api::ServeError::Store(_) | api::ServeError::Jobs(_)
+                    if a.jobs.database.is_some() =>
+                {
+                    "--database"
+                }
+                api::ServeError::Config(_) => "serve",
+                _ => "--data",
+            };
+            CliError::new(arg, e)
+        })?;
         let listener = tokio::net::TcpListener::bind(cfg.bind)
             .await
             .map_err(|e| CliError::new("--bind", format!("cannot listen on {}: {e}", cfg.bind)))?;

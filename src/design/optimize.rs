@@ -123,6 +123,13 @@ pub enum OptimizeError {
         found: String,
         wanted: String,
     },
+    /// Every candidate of the run had a non-finite objective: each
+    /// simulation failed, or a term overflowed (a weight near f64::MAX).
+    /// Lower the weights, or make the scenario one the simulator solves.
+    #[error(
+        "no candidate had a finite objective in {evaluations} evaluations: every simulation failed or a weighted term overflowed; check the terms' weights and the scenario"
+    )]
+    NoFiniteValue { evaluations: u64 },
     #[error(transparent)]
     Cma(#[from] CmaError),
 }
@@ -323,10 +330,18 @@ pub fn optimize<P: Problem>(
     {
         return Err(e);
     }
-    match config.method {
+    let outcome = match config.method {
         Method::Cmaes => run_cmaes(config, problem, &run, hooks, cancel, resume),
         Method::Adjoint => run_adjoint(config, problem, &run, hooks, cancel, resume),
+    }?;
+    // A cancelled run may stop before its first evaluation; any other run
+    // that found nothing finite has no design to report.
+    if !outcome.cancelled && !outcome.best_value.is_finite() {
+        return Err(OptimizeError::NoFiniteValue {
+            evaluations: outcome.evaluations,
+        });
     }
+    Ok(outcome)
 }
 
 fn run_cmaes<P: Problem>(

@@ -364,7 +364,7 @@ impl JobSystem {
     pub async fn get(&self, id: &str) -> Result<JobRecord, JobError> {
         self.inner
             .db
-            .get(id)
+            .get(&canonical_id(id))
             .await?
             .filter(|j| !expired(j, now_ms()))
             .ok_or_else(|| JobError::NotFound(id.to_string()))
@@ -378,14 +378,15 @@ impl JobSystem {
     /// within one renewal, keeping its best result), leaves finished ones.
     pub async fn cancel(&self, id: &str) -> Result<JobRecord, JobError> {
         let now = now_ms();
+        let key = canonical_id(id);
         let job = self
             .inner
             .db
-            .cancel(id, now, ms(self.inner.config.ttl))
+            .cancel(&key, now, ms(self.inner.config.ttl))
             .await?
             .filter(|j| !expired(j, now))
             .ok_or_else(|| JobError::NotFound(id.to_string()))?;
-        if let Some(flag) = self.inner.local.lock().expect("lock").get(id) {
+        if let Some(flag) = self.inner.local.lock().expect("lock").get(&key) {
             flag.store(true, Ordering::Relaxed);
         }
         Ok(job)
@@ -394,8 +395,9 @@ impl JobSystem {
     /// Forget a finished job and its artefacts; 409-style error while it runs.
     pub async fn delete(&self, id: &str) -> Result<(), JobError> {
         // An expired job is already gone for clients: forget it, answer 404.
-        let gone = matches!(self.inner.db.get(id).await?, Some(j) if expired(&j, now_ms()));
-        self.inner.db.delete(id).await?;
+        let key = canonical_id(id);
+        let gone = matches!(self.inner.db.get(&key).await?, Some(j) if expired(&j, now_ms()));
+        self.inner.db.delete(&key).await?;
         if gone {
             return Err(JobError::NotFound(id.to_string()));
         }
@@ -414,7 +416,11 @@ impl JobSystem {
             Err(JobError::NotFound(_)) => return Err(missing()),
             Err(e) => return Err(e),
         }
-        self.inner.db.artefact(id, name).await?.ok_or_else(missing)
+        self.inner
+            .db
+            .artefact(&canonical_id(id), name)
+            .await?
+            .ok_or_else(missing)
     }
 
     /// Start the workers (apalis) and the TTL sweeper on the current tokio
@@ -812,4 +818,12 @@ fn canonical_json(v: &serde_json::Value) -> String {
         ),
         other => other.to_string(),
     }
+}
+
+/// The stored form of a job id: ids are UUIDs kept in their simple
+/// (unhyphenated) form, and a client may well send the hyphenated one it
+/// knows from plans; anything that is not a UUID is left as it is (and
+/// found nowhere).
+fn canonical_id(id: &str) -> String {
+    uuid::Uuid::try_parse(id).map_or_else(|_| id.to_string(), |u| u.simple().to_string())
 }

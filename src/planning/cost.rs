@@ -118,6 +118,30 @@ impl CostModel {
         }
     }
 
+    /// The half of [`CostModel::node`] that x's edge to r contributes when
+    /// its other edge is no stitch (a jump): no turn to weigh, so the
+    /// isotropic term is eq. 3.5 without a predecessor.
+    #[inline]
+    pub fn half(&self, pts: &[[f64; 2]], x: usize, r: usize) -> f64 {
+        let (px, pr) = (pts[x], pts[r]);
+        match self.kind {
+            CostKind::Length => 0.5 * ((pr[0] - px[0]).powi(2) + (pr[1] - px[1]).powi(2)).sqrt(),
+            CostKind::Thesis => {
+                let om = self.omega[x];
+                let mut c = 0.0;
+                if om > 0.0 {
+                    c += om * 0.5 * iso(self.ln_alpha, self.ln_beta, None, px, pr);
+                }
+                if om < 1.0
+                    && let Some(n) = self.axis[x]
+                {
+                    c += (1.0 - om) * 0.5 * aniso(self.ln_alpha, self.ln_beta, px, pr, n);
+                }
+                c
+            }
+        }
+    }
+
     /// Cost of a tour node x between neighbours l and r, symmetric in l and
     /// r: the mean over both traversal directions of x's stitch cost, with
     /// the anisotropic edge terms split half to each end. A cyclic tour's

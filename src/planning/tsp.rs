@@ -13,7 +13,10 @@
 //! reversal changes only the cut junctions and every move is evaluated in
 //! O(1)), then cut at its worst edge into the needle path. Edges that touch
 //! a no-go boundary carry a large penalty, so moves never add one; those
-//! the greedy could not avoid stay and become trimmed jumps.
+//! the greedy could not avoid stay and become trimmed jumps. Under the
+//! thesis cost an edge longer than the longest stitch is priced as a jump
+//! (`JUMP_COST`, above any stitch), not by eq. 3.5, which tends to 0 with
+//! length (and with β > α grows without bound along the axis).
 //!
 //! The array representation (reversing the shorter side) is adequate up to
 //! some 10⁵ points. This module does not know about needle events.
@@ -254,7 +257,32 @@ struct Local<'a> {
     pts: &'a [[f64; 2]],
     cost: &'a CostModel,
     boundaries: &'a Boundaries,
+    /// Edges longer than this are jumps in the needle path (the longest
+    /// stitch).
+    jump_len: f64,
+    /// What a jump costs ([`jump_price`]).
+    jump_cost: f64,
 }
+
+/// The price of a jump: `JUMP_COST` times the largest magnitude a stitch
+/// of at most `jump_len` can cost under eq. 3.5 (1 when β ≤ α, else
+/// e^{(ln β − ln α)·jump_len}), so that a jump stays dearer than any
+/// stitch it could be traded for whatever α and β.
+fn jump_price(cost: &CostModel, jump_len: f64) -> f64 {
+    let growth = (cost.ln_beta - cost.ln_alpha).max(-cost.ln_alpha).max(0.0);
+    JUMP_COST * (growth * jump_len).exp().min(1e100)
+}
+
+/// What a jump costs the thesis tour, in units of the dearest stitch
+/// (`jump_price`; every stitch costs at most 0), plus a little per mm so
+/// that of two jumps the shorter wins. Eq. 3.5 itself tends to 0 with length,
+/// so a jump looked no worse than a poor stitch (500 points on the flat
+/// map: 95 jumps, against none from the tree planner), and with β > α its
+/// aligned term grows like e^{(ln β − ln α)·len}, so long aligned jumps
+/// looked ever better and the search chased round-off (calibrate's
+/// α = e, β = e^1.5: 400 points did not finish in 85 s).
+const JUMP_COST: f64 = 4.0;
+const JUMP_COST_PER_MM: f64 = 0.01;
 
 impl Local<'_> {
     fn penalty(&self, a: usize, b: usize) -> f64 {
@@ -264,8 +292,24 @@ impl Local<'_> {
             0.0
         }
     }
+    /// The cost of edge (a, b) as a jump, if it is one under the thesis
+    /// cost (the length cost prices every edge by its length already).
+    fn jump(&self, a: usize, b: usize) -> Option<f64> {
+        if self.cost.kind != CostKind::Thesis {
+            return None;
+        }
+        let d = dist(self.pts[a], self.pts[b]);
+        (d > self.jump_len).then_some(self.jump_cost * (1.0 + JUMP_COST_PER_MM * d))
+    }
     fn node(&self, l: usize, x: usize, r: usize) -> f64 {
-        self.cost.node(self.pts, l, x, r) + 0.5 * (self.penalty(l, x) + self.penalty(x, r))
+        let pen = 0.5 * (self.penalty(l, x) + self.penalty(x, r));
+        let c = match (self.jump(l, x), self.jump(x, r)) {
+            (None, None) => self.cost.node(self.pts, l, x, r),
+            (Some(jl), None) => 0.5 * jl + self.cost.half(self.pts, x, r),
+            (None, Some(jr)) => 0.5 * jr + self.cost.half(self.pts, x, l),
+            (Some(jl), Some(jr)) => 0.5 * (jl + jr),
+        };
+        c + pen
     }
     /// Change of the cycle cost when `removed` edges are replaced by
     /// `added` ones (every affected node's two neighbours recomputed).
@@ -677,6 +721,8 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
         pts: &lpts,
         cost: &lcost,
         boundaries: inp.boundaries,
+        jump_len: inp.max_stitch,
+        jump_cost: jump_price(&lcost, inp.max_stitch),
     };
     let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     let metric = inp.cost.kind == CostKind::Length;
@@ -776,10 +822,13 @@ mod tests {
         let n = pts.len();
         for (kind, om) in [(CostKind::Length, 0.0), (CostKind::Thesis, 0.4)] {
             let cm = model(kind, n, om);
+            // Edges beyond 5 mm are jumps: the deltas must price them too.
             let lc = Local {
                 pts: &pts,
                 cost: &cm,
                 boundaries: &Boundaries::default(),
+                jump_len: 5.0,
+                jump_cost: jump_price(&cm, 5.0),
             };
             let order: Vec<usize> = (0..n).collect();
             let mut tour = Tour::new(&order, n);
@@ -1015,6 +1064,8 @@ mod tests {
                 pts: &pts,
                 cost: &cm,
                 boundaries: &none,
+                jump_len: 12.1,
+                jump_cost: jump_price(&cm, 12.1),
             };
             // A random start, far from any local optimum.
             let mut order: Vec<usize> = (0..n).collect();

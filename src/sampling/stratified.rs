@@ -117,14 +117,17 @@ pub fn choose_layout(
         },
     };
     let mut best: Option<Candidate> = None;
-    // The first pass is unbounded (it always yields a layout); the second
-    // only runs when the first missed and stops at its budget.
+    // Both passes stop at their budget; the first always yields a layout
+    // (its first g falls back to the estimated grid alone), the second
+    // only runs when the first missed.
     for (shape, mut budget) in [
-        (Shapes::NEAR_SQUARE, usize::MAX),
+        (Shapes::NEAR_SQUARE, Shapes::NEAR_SQUARE_BUDGET),
         (Shapes::WIDE, Shapes::WIDE_BUDGET),
     ] {
         for &g in &gs {
-            let Some(b) = best_for_subgrid(grid, n, g, inflation, shape, &mut budget) else {
+            let fallback = best.is_none();
+            let Some(b) = best_for_subgrid(grid, n, g, inflation, shape, &mut budget, fallback)
+            else {
                 continue;
             };
             let within = super::count_is_close(b.2, n);
@@ -190,10 +193,18 @@ impl Shapes {
     };
     /// Cell means the wide pass computes at most (≈ 0.1 s).
     const WIDE_BUDGET: usize = 50_000_000;
+    /// Cell means the near-square pass computes at most (≈ 0.5 s). It was
+    /// unbounded: on a light map (a 128² white map with one black pixel)
+    /// the estimate asks for ~10⁵ cells per grid and the pass tried ~10⁴
+    /// grids per g, so 500 points took 30 s, ignoring the plan deadline.
+    const NEAR_SQUARE_BUDGET: usize = 250_000_000;
 }
 
 /// The layout of sub-grid g nearest `n` among `shape`'s cell grids, or None
-/// when g's grids would overrun what is left of `budget`.
+/// when g's grids would overrun what is left of `budget`; with `fallback`
+/// an overrun tries only the estimated grid instead (one layout, so the
+/// search always has one).
+#[allow(clippy::too_many_arguments)]
 fn best_for_subgrid(
     grid: &Grid,
     n: usize,
@@ -201,6 +212,7 @@ fn best_for_subgrid(
     inflation: u32,
     shape: Shapes,
     budget: &mut usize,
+    fallback: bool,
 ) -> Option<Candidate> {
     const MAX_CELLS_PER_SIDE: usize = 2048;
     let mean = mean_density(grid);
@@ -221,13 +233,25 @@ fn best_for_subgrid(
     let work: usize = (lo..=hi)
         .map(|c| rows_of(c).map(|r| c * r).sum::<usize>())
         .sum();
-    if work > *budget {
+    let (columns_range, single) = if work <= *budget {
+        *budget -= work;
+        (lo..=hi, false)
+    } else if fallback {
+        let c = (cx_est.round() as usize).clamp(lo, hi);
+        *budget = budget.saturating_sub(c * *rows_of(c).start());
+        (c..=c, true)
+    } else {
         return None;
-    }
-    *budget -= work;
+    };
     let mut best: Option<Candidate> = None;
-    for columns in lo..=hi {
-        for rows in rows_of(columns) {
+    for columns in columns_range {
+        let rows_range = if single {
+            let r = ((columns as f64 / aspect).round() as usize).clamp(1, MAX_CELLS_PER_SIDE);
+            r..=r
+        } else {
+            rows_of(columns)
+        };
+        for rows in rows_range {
             let layout = StratifiedLayout {
                 columns,
                 rows,

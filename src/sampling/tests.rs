@@ -711,3 +711,39 @@ fn samplers_land_on_fabrics_of_extreme_aspect() {
         }
     }
 }
+
+#[test]
+fn stratified_on_a_light_map_follows_its_one_dark_spot() {
+    // A 128² white map with a 4 × 4 black square: 0.1 % of the area holds
+    // all the mass. The layout search used to try ~10⁴ grids of ~10⁵
+    // cells per subgrid here (30 s for 500 points, deaf to the plan
+    // deadline); now it is budgeted, and the points still go where the
+    // ink is: uniform sampling would put 0.1 % of them near the spot.
+    let mut img = image::GrayImage::from_pixel(128, 128, image::Luma([255u8]));
+    for y in 60..64 {
+        for x in 30..34 {
+            img.put_pixel(x, y, image::Luma([0u8]));
+        }
+    }
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let fab = FabricSize::default();
+    let map = DensityMap::from_png(&png, fab, &DecodeLimits::default()).unwrap();
+    // The spot's centre in mm (y down, as the image's rows).
+    let centre = [32.0 * fab.width_mm / 128.0, 62.0 * fab.height_mm / 128.0];
+    for n in [500, 1000, 5000] {
+        let o = run(&map, &cfg(SamplingMethod::Stratified, n));
+        assert_within_one_percent(o.points.len(), n);
+        let near = o
+            .points
+            .iter()
+            .filter(|p| ((p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2)).sqrt() < 4.0)
+            .count();
+        assert!(
+            near * 2 >= o.points.len(),
+            "n = {n}: {near} points within 4 mm of the spot, {:?}",
+            o.stratified
+        );
+    }
+}

@@ -54,7 +54,10 @@ impl ClothSpec {
             ));
         }
         positive("mass_kg", self.mass_kg)?;
-        non_negative("k_base", self.k_base)?;
+        // Cloth without embroidery is still cloth: at k_b = 0 every
+        // unembroidered spring is slack and no equilibrium exists (200
+        // Newton iterations and a failure, instead of a refusal).
+        positive("k_base", self.k_base)?;
         non_negative("k_map", self.k_map)?;
         non_negative("gravity", self.gravity)?;
         positive("contact_stiffness", self.contact_stiffness)?;

@@ -261,4 +261,24 @@ fn bad_serve_flags_exit_2() {
         "ANISTITCH_API_KEYS",
     );
     crate::support::cli_err(dir.path(), &["serve", "--bind", "nowhere"], "--bind");
+    // A store that cannot open is blamed on where it lives: the database
+    // when one is given (nothing listens on port 1), the data directory
+    // otherwise (here a file).
+    crate::support::cli_err(
+        dir.path(),
+        &[
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--database",
+            "postgres://127.0.0.1:1/nowhere",
+        ],
+        "--database",
+    );
+    std::fs::write(dir.path().join("plain-file"), b"x").unwrap();
+    crate::support::cli_err(
+        dir.path(),
+        &["serve", "--bind", "127.0.0.1:0", "--data", "plain-file"],
+        "--data",
+    );
 }

@@ -319,6 +319,30 @@ async fn unknown_fields_are_422_naming_the_path() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_huge_unknown_key_gives_a_bounded_problem() {
+    let app = spawn_app(|_| {}).await;
+    // 300 000 characters of key: the problem quotes it in its detail and
+    // names it as the field, and must not grow with it.
+    let key = "k".repeat(300_000);
+    let mut params = serde_json::Map::new();
+    params.insert(key.clone(), json!(1));
+    let res = post_form(&app, small_form(Value::Object(params))).await;
+    assert_eq!(res.status(), 422);
+    let body = res.bytes().await.unwrap();
+    assert!(body.len() < 4_000, "problem of {} bytes", body.len());
+    let p: Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(p["code"], "unknown_field");
+    let field = p["field"].as_str().unwrap();
+    assert!(field.starts_with("params.kkkk"), "{field}");
+    assert!(field.ends_with("more bytes)"), "{field}");
+    let detail = p["detail"].as_str().unwrap();
+    assert!(detail.chars().count() < 2_100, "{}", detail.len());
+    assert!(detail.ends_with("more bytes)"), "{detail}");
+    still_up(&app).await;
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn wrong_enum_values_are_422() {
     let app = spawn_app(|_| {}).await;
     let p = invalid(
@@ -1021,6 +1045,8 @@ async fn refused_machine_file_answers_a_problem_and_the_plan_stands() {
         assert!(f["bytes"].is_null(), "{f}");
         let why = f["refused"].as_str().unwrap();
         assert!(why.contains("limit"), "{f}");
+        // It names no override the service lacks.
+        assert!(!why.contains("allow_limit_violations"), "{f}");
         let r = app
             .client
             .get(app.url(f["href"].as_str().unwrap()))

@@ -211,4 +211,32 @@ fn bad_arguments_exit_2_naming_the_argument() {
         "--resume",
     );
     assert!(!dir.path().join("o/result.json").exists());
+    // A weight that passes its own check (finite, ≥ 0) but overflows every
+    // evaluation: no design was found, so no result is written as one.
+    let small: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(small_table(dir.path())).unwrap()).unwrap();
+    let mut s = small;
+    s["terms"] = serde_json::json!([{
+        "term": "target_positions",
+        "weight": 1e308,
+        "points": [{"cloth": [5, 5], "target": [100.0, 100.0, 100.0]}]
+    }]);
+    std::fs::write(dir.path().join("huge.json"), s.to_string()).unwrap();
+    let e = cli_err(
+        dir.path(),
+        &[
+            "optimize",
+            "--out",
+            "huge",
+            "--scenario",
+            "huge.json",
+            "--generations",
+            "2",
+            "--population",
+            "4",
+        ],
+        "--scenario",
+    );
+    assert!(e.contains("finite objective"), "{e}");
+    assert!(!dir.path().join("huge/result.json").exists());
 }

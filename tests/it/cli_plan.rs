@@ -160,6 +160,38 @@ fn bad_input_names_the_argument() {
         &with(&["--planner", "tree", "--boundaries", "bow.json"]),
         "--boundaries",
     );
+    // Inline, the same bow tie is refused the same way.
+    cli_err(
+        dir,
+        &with(&[
+            "--planner",
+            "tree",
+            "--boundaries",
+            "[[[10,10],[20,20],[20,10],[10,20]]]",
+        ]),
+        "--boundaries",
+    );
+    // And a good inline boundary is the one the plan keeps.
+    cli_ok(
+        dir,
+        &[
+            "plan",
+            "--density",
+            "flat.png",
+            "--points",
+            "200",
+            "--planner",
+            "tree",
+            "--boundaries",
+            " [[[50,10],[50,90]]]",
+            "--out",
+            "inline.json",
+        ],
+    );
+    assert_eq!(
+        json(dir, "inline.json")["boundaries"],
+        serde_json::json!([[[50.0, 10.0], [50.0, 90.0]]])
+    );
     std::fs::write(dir.join("nan.json"), "[[[10,10],[NaN,20]]]").unwrap();
     cli_err(
         dir,
@@ -634,5 +666,53 @@ fn points_reached_only_by_jumps_are_counted_as_unsewn() {
         let by_hand = (0..pts.len()).filter(|&i| !sewn(i)).count();
         assert_eq!(by_hand, 1, "{planner:?}: {:?}", doc.stitches);
         assert_eq!(doc.stats.unsewn_points, 1, "{planner:?}");
+    }
+}
+
+#[test]
+fn thesis_tsp_tours_avoid_jumps_whatever_alpha_and_beta() {
+    // Every point of these maps has neighbours well within the longest
+    // stitch, so a tour needs no jump at all (the tree planner makes
+    // none). Under eq. 3.5 a jump cost about what a poor stitch does (500
+    // isotropic points: 95 jumps), and with β > α a long aligned jump
+    // looked ever cheaper (calibrate's α = e, β = e^1.5 did not finish
+    // 400 points in 85 s). A planned jump now costs more than any stitch.
+    let cancel = AtomicBool::new(false);
+    let (d, n) = example_maps("flat", "horizontal");
+    let cases: [(Option<&DirectionMap>, f64, f64, f64, usize); 3] = [
+        (None, 0.0, 2.0, 1.5, 500),
+        (Some(&n), 0.5, 2.0, 1.5, 500),
+        (Some(&n), 0.5, std::f64::consts::E, 1.5f64.exp(), 400),
+    ];
+    for (dir, omega, alpha, beta, points) in cases {
+        let p = PlanParams {
+            points,
+            planner: Planner::Tsp,
+            omega: Some(omega),
+            alpha,
+            beta,
+            seed: 1,
+            ..Default::default()
+        };
+        let doc = pipeline::plan(&d, dir, &p, &cancel).unwrap();
+        let order = doc.order.as_ref().expect("a TSP plan has an order");
+        let mut seen = order.clone();
+        seen.sort();
+        assert_eq!(seen, (0..points).collect::<Vec<_>>());
+        // Jumps counted from the geometry: consecutive tour points more
+        // than the longest stitch apart.
+        let max = p.limits.max_stitch_mm;
+        let long = order
+            .windows(2)
+            .filter(|w| {
+                let (a, b) = (doc.points[w[0]], doc.points[w[1]]);
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() > max
+            })
+            .count();
+        assert!(
+            long * 100 <= points,
+            "α {alpha}, β {beta}, ω {omega}: {long} jumps among {points} points"
+        );
+        assert_eq!(doc.stats.planned_jumps, long);
     }
 }

@@ -167,6 +167,22 @@ fn bad_input_exits_2_with_a_clear_message() {
         &["export", &plan, "--format", "stl", "--out", "x.stl"],
         "--format",
     );
+    // A file named for one machine format but written in another would be
+    // misread by the machine; without --format the name decides.
+    let e = cli_err(
+        d,
+        &["export", &plan, "--format", "pes", "--out", "x.dst"],
+        "--out",
+    );
+    assert!(e.contains(".dst") && e.contains("pes"), "{e}");
+    cli_err(d, &["export", &plan, "--out", "x.bin"], "--format");
+    cli_ok(d, &["export", &plan, "--out", "named.DST"]);
+    assert!(
+        std::fs::read(d.join("named.DST"))
+            .unwrap()
+            .starts_with(b"LA:")
+    );
+    cli_ok(d, &["export", &plan, "--format", "dst", "--out", "raw.bin"]);
     cli_err(
         d,
         &[

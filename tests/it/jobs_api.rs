@@ -342,6 +342,24 @@ async fn cancel_delete_conflict_and_list() {
     let p = problem(app.get("/v1/jobs?limit=0").await, 422).await;
     assert_eq!(p["field"], "limit");
     problem(app.get("/v1/jobs?bogus=1").await, 400).await;
+    // The same id hyphenated, as plan ids are written: the same job.
+    let hyphenated = uuid::Uuid::try_parse(&id).unwrap().hyphenated().to_string();
+    assert_ne!(hyphenated, id);
+    let same: Value = app
+        .get(&format!("/v1/jobs/{hyphenated}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(same["id"], id.as_str());
+    let r = app
+        .http
+        .delete(app.url(&format!("/v1/jobs/{hyphenated}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    problem(app.get(&format!("/v1/jobs/{id}")).await, 404).await;
     problem(
         app.http
             .post(app.url("/v1/jobs/nope/cancel"))
