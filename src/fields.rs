@@ -65,9 +65,162 @@ pub fn join(prefix: &str, path: &str) -> String {
     }
 }
 
-/// `serde_json::from_value`, with the failing field's path.
+/// `serde_json::from_value`, with the failing field's path, and strict
+/// about objects: where a struct is expected only a JSON object is taken
+/// (serde's derive also reads a struct from an array of its fields in
+/// order, so `"params": [300, "dither"]` was a valid plan).
 pub fn from_value<T: DeserializeOwned>(v: serde_json::Value) -> Result<T, FieldError> {
-    serde_path_to_error::deserialize(v).map_err(FieldError::of)
+    serde_path_to_error::deserialize(Strict(&v)).map_err(FieldError::of)
+}
+
+/// A `serde_json::Value` read as `&Value` reads itself, except that a
+/// struct must be an object; the strictness carries into every nested
+/// value. (Untagged and internally tagged enums buffer their input and
+/// read it back with serde's own, lenient deserializer.)
+struct Strict<'a>(&'a serde_json::Value);
+
+type JsonError = serde_json::Error;
+
+impl<'de> serde::Deserializer<'de> for Strict<'de> {
+    type Error = JsonError;
+
+    fn deserialize_any<V: serde::de::Visitor<'de>>(self, v: V) -> Result<V::Value, JsonError> {
+        use serde_json::Value;
+        match self.0 {
+            Value::Object(m) => v.visit_map(StrictMap {
+                iter: m.iter(),
+                value: None,
+            }),
+            Value::Array(a) => v.visit_seq(StrictSeq { iter: a.iter() }),
+            other => other.deserialize_any(v),
+        }
+    }
+
+    fn deserialize_struct<V: serde::de::Visitor<'de>>(
+        self,
+        _name: &'static str,
+        _fields: &'static [&'static str],
+        v: V,
+    ) -> Result<V::Value, JsonError> {
+        match self.0 {
+            serde_json::Value::Object(_) => self.deserialize_any(v),
+            other => Err(serde::de::Error::invalid_type(
+                unexpected(other),
+                &"a JSON object",
+            )),
+        }
+    }
+
+    fn deserialize_option<V: serde::de::Visitor<'de>>(self, v: V) -> Result<V::Value, JsonError> {
+        match self.0 {
+            serde_json::Value::Null => v.visit_none(),
+            _ => v.visit_some(self),
+        }
+    }
+
+    fn deserialize_newtype_struct<V: serde::de::Visitor<'de>>(
+        self,
+        _name: &'static str,
+        v: V,
+    ) -> Result<V::Value, JsonError> {
+        v.visit_newtype_struct(self)
+    }
+
+    fn deserialize_enum<V: serde::de::Visitor<'de>>(
+        self,
+        name: &'static str,
+        variants: &'static [&'static str],
+        v: V,
+    ) -> Result<V::Value, JsonError> {
+        self.0.deserialize_enum(name, variants, v)
+    }
+
+    fn deserialize_ignored_any<V: serde::de::Visitor<'de>>(
+        self,
+        v: V,
+    ) -> Result<V::Value, JsonError> {
+        v.visit_unit()
+    }
+
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string
+        bytes byte_buf unit unit_struct seq tuple tuple_struct map identifier
+    }
+}
+
+fn unexpected(v: &serde_json::Value) -> serde::de::Unexpected<'_> {
+    use serde::de::Unexpected;
+    use serde_json::Value;
+    match v {
+        Value::Null => Unexpected::Unit,
+        Value::Bool(b) => Unexpected::Bool(*b),
+        Value::Number(n) => n
+            .as_f64()
+            .map_or(Unexpected::Other("number"), Unexpected::Float),
+        Value::String(s) => Unexpected::Str(s),
+        Value::Array(_) => Unexpected::Seq,
+        Value::Object(_) => Unexpected::Map,
+    }
+}
+
+struct StrictMap<'a> {
+    iter: serde_json::map::Iter<'a>,
+    value: Option<&'a serde_json::Value>,
+}
+
+impl<'de> serde::de::MapAccess<'de> for StrictMap<'de> {
+    type Error = JsonError;
+
+    fn next_key_seed<K: serde::de::DeserializeSeed<'de>>(
+        &mut self,
+        seed: K,
+    ) -> Result<Option<K::Value>, JsonError> {
+        match self.iter.next() {
+            Some((k, v)) => {
+                self.value = Some(v);
+                seed.deserialize(serde::de::value::BorrowedStrDeserializer::new(k))
+                    .map(Some)
+            }
+            None => Ok(None),
+        }
+    }
+
+    fn next_value_seed<S: serde::de::DeserializeSeed<'de>>(
+        &mut self,
+        seed: S,
+    ) -> Result<S::Value, JsonError> {
+        let v = self
+            .value
+            .take()
+            .ok_or_else(|| serde::de::Error::custom("a value was read before its key"))?;
+        seed.deserialize(Strict(v))
+    }
+
+    fn size_hint(&self) -> Option<usize> {
+        Some(self.iter.len())
+    }
+}
+
+struct StrictSeq<'a> {
+    iter: std::slice::Iter<'a, serde_json::Value>,
+}
+
+impl<'de> serde::de::SeqAccess<'de> for StrictSeq<'de> {
+    type Error = JsonError;
+
+    fn next_element_seed<S: serde::de::DeserializeSeed<'de>>(
+        &mut self,
+        seed: S,
+    ) -> Result<Option<S::Value>, JsonError> {
+        self.iter
+            .next()
+            .map(|v| seed.deserialize(Strict(v)))
+            .transpose()
+    }
+
+    fn size_hint(&self) -> Option<usize> {
+        Some(self.iter.len())
+    }
 }
 
 /// A number as an error message shows it: as Rust's `Display` when it is
@@ -220,6 +373,32 @@ mod tests {
         // The same key in two objects is no duplicate.
         assert_eq!(dup(r#"[{"w": 1}, {"w": 2}]"#), None);
         assert!(first_duplicate_key(b"{\"a\": ").is_err());
+    }
+
+    #[test]
+    fn structs_are_objects_only_at_any_depth() {
+        use serde_json::json;
+        // serde's derive alone reads both of these (fields in order).
+        let e = from_value::<Outer>(json!([null, []])).unwrap_err();
+        assert_eq!(e.path, "");
+        assert!(e.to_string().contains("a JSON object"), "{e}");
+        let e = from_value::<Outer>(json!({"params": [300]})).unwrap_err();
+        assert_eq!(e.path, "params");
+        assert!(e.to_string().contains("invalid type: sequence"), "{e}");
+        // Arrays stay arrays, options stay optional, objects read as before.
+        let o = from_value::<Outer>(json!({"params": {"points": 3}, "pairs": [[1, 2.5]]})).unwrap();
+        assert_eq!(o.params.map(|p| p.points), Some(3));
+        assert_eq!(o.pairs, vec![(1.0, 2.5)]);
+        assert!(
+            from_value::<Outer>(json!({"params": null}))
+                .unwrap()
+                .params
+                .is_none()
+        );
+        assert_eq!(
+            from_value::<std::collections::BTreeMap<String, u8>>(json!({"a": 1})).unwrap()["a"],
+            1
+        );
     }
 
     #[test]

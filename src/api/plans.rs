@@ -319,7 +319,29 @@ struct Submission {
 /// A serde error as a problem naming the field path: broken JSON is 400,
 /// a value of the wrong type, out of range or unknown is 422.
 fn json_error(e: serde_path_to_error::Error<serde_json::Error>, prefix: &str) -> ApiError {
-    let e = crate::fields::FieldError::of(e);
+    field_error(crate::fields::FieldError::of(e), prefix)
+}
+
+/// serde's derive also reads a struct from an array of its fields in order
+/// (`"params": [300, "dither"]` was a plan), which the streaming parse
+/// cannot refuse; a document that holds an array at all is read once more,
+/// strictly ([`crate::fields::from_value`]).
+fn refuse_arrays_as_objects<T: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+    prefix: &str,
+) -> Result<(), ApiError> {
+    if !bytes.contains(&b'[') {
+        return Ok(());
+    }
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(bytes) else {
+        return Ok(());
+    };
+    crate::fields::from_value::<T>(v)
+        .map(drop)
+        .map_err(|e| field_error(e, prefix))
+}
+
+fn field_error(e: crate::fields::FieldError, prefix: &str) -> ApiError {
     let field = e.field(prefix);
     let inner = e.error;
     let msg = inner.to_string();
@@ -368,6 +390,7 @@ fn parse_params(bytes: &[u8]) -> Result<PlanParams, ApiError> {
     de.end().map_err(|e| {
         ApiError::bad_request("malformed_json", Some("params"), format!("params: {e}"))
     })?;
+    refuse_arrays_as_objects::<PlanParams>(bytes, "params")?;
     Ok(p)
 }
 
@@ -550,6 +573,7 @@ async fn read_json(s: &AppState, req: Request) -> Result<Submission, ApiError> {
         serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, ""))?;
     de.end()
         .map_err(|e| ApiError::bad_request("malformed_json", Some("body"), format!("body: {e}")))?;
+    refuse_arrays_as_objects::<PlanRequest>(&bytes, "")?;
     let pick = |png: Option<String>,
                 example: Option<String>,
                 png_field: &'static str,

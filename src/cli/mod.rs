@@ -147,6 +147,50 @@ fn usage_error(e: clap::Error) -> ExitCode {
     ExitCode::from(2)
 }
 
+/// A grey PNG has r = g = b everywhere: as a direction map it would mean a
+/// diagonal axis of varying length everywhere, never what a designer means.
+/// A density map whose pixels are mostly strongly coloured is most likely a
+/// direction map (colour density maps are converted to grey, so this only
+/// refuses images where colour dominates). `simulate` refuses such maps;
+/// `plan` and `sample` print the reason as a note (`note_kind`) and go on.
+pub fn check_kind(arg: &str, bytes: &[u8], want_direction: bool) -> Result<(), CliError> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| CliError::new(arg, format!("not a readable PNG: {e}")))?
+        .to_rgba8();
+    let px = img.pixels().count().max(1);
+    let chroma = |p: &image::Rgba<u8>| {
+        let [r, g, b, _] = p.0;
+        r.max(g).max(b) - r.min(g).min(b)
+    };
+    if want_direction {
+        if img.pixels().all(|p| chroma(p) <= 2) {
+            return Err(CliError::new(
+                arg,
+                "this is a grey image, which is a density map; a direction map is RGB with n = 2·(r, g)/255 − 1",
+            ));
+        }
+    } else {
+        let coloured = img.pixels().filter(|p| chroma(p) > 60).count();
+        if coloured * 2 > px {
+            return Err(CliError::new(
+                arg,
+                format!(
+                    "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
+                    100 * coloured / px
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// [`check_kind`] as a note on stderr: the map is used as given.
+pub fn note_kind(arg: &str, bytes: &[u8], want_direction: bool) {
+    if let Err(e) = check_kind(arg, bytes, want_direction) {
+        eprintln!("note: {}: {}", e.arg, e.message);
+    }
+}
+
 /// Largest input file read by the CLI.
 pub const MAX_INPUT_BYTES: u64 = 256 * 1024 * 1024;
 

@@ -222,10 +222,13 @@ pub fn run(a: PlanArgs) -> CliResult {
     }
     let limits = DecodeLimits::default();
     let direction = match &a.direction {
-        Some(p) => Some(
-            DirectionMap::from_png(&read_input("--direction", p)?, fabric, &limits)
-                .map_err(|e| CliError::new("--direction", e))?,
-        ),
+        Some(p) => {
+            let bytes = read_input("--direction", p)?;
+            let map = DirectionMap::from_png(&bytes, fabric, &limits)
+                .map_err(|e| CliError::new("--direction", e))?;
+            super::note_kind("--direction", &bytes, true);
+            Some(map)
+        }
         None => None,
     };
     if a.reversed_map.is_some() && direction.is_none() {
@@ -249,8 +252,10 @@ pub fn run(a: PlanArgs) -> CliResult {
             let Some(dpath) = &a.density else {
                 return Err(CliError::new("--density", "is required with --points"));
             };
-            let density = DensityMap::from_png(&read_input("--density", dpath)?, fabric, &limits)
+            let bytes = read_input("--density", dpath)?;
+            let density = DensityMap::from_png(&bytes, fabric, &limits)
                 .map_err(|e| CliError::new("--density", e))?;
+            super::note_kind("--density", &bytes, false);
             pipeline::plan(&density, direction.as_ref(), &params, &cancel).map_err(plan_error)?
         }
         (None, None) => {

@@ -80,14 +80,34 @@ pub fn run(a: SampleArgs) -> CliResult {
         .parse()
         .map_err(|e| CliError::new("--fabric-mm", e))?;
     let bytes = match a.density.strip_prefix("example:") {
-        Some(name) => examples::png(name, example_px).map_err(|e| match e {
-            examples::ExampleError::Size { .. } => CliError::new("--example-px", e),
-            examples::ExampleError::Unknown { .. } => CliError::new("--density", e),
-        })?,
+        Some(name) => {
+            // As the service answers: a direction example is no density map.
+            if let Some(ex) = examples::find(name)
+                && ex.kind != examples::ExampleKind::Density
+            {
+                return Err(CliError::new(
+                    "--density",
+                    format!(
+                        "example `{name}` is a direction map; density examples: {}",
+                        examples::EXAMPLES
+                            .iter()
+                            .filter(|e| e.kind == examples::ExampleKind::Density)
+                            .map(|e| e.name)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+            examples::png(name, example_px).map_err(|e| match e {
+                examples::ExampleError::Size { .. } => CliError::new("--example-px", e),
+                examples::ExampleError::Unknown { .. } => CliError::new("--density", e),
+            })?
+        }
         None => read_input("--density", std::path::Path::new(&a.density))?,
     };
     let density = DensityMap::from_png(&bytes, fabric, &DecodeLimits::default())
         .map_err(|e| CliError::new("--density", e))?;
+    super::note_kind("--density", &bytes, false);
     let cfg = SampleConfig {
         method,
         points,

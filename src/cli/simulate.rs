@@ -76,42 +76,6 @@ pub struct SimulateArgs {
     render: Option<PathBuf>,
 }
 
-/// A grey PNG has r = g = b everywhere: as a direction map it would mean a
-/// diagonal axis of varying length everywhere, never what a designer means.
-/// A density map whose pixels are mostly strongly coloured is most likely a
-/// direction map (colour density maps are converted to grey, so this only
-/// refuses images where colour dominates).
-fn check_kind(arg: &str, bytes: &[u8], want_direction: bool) -> Result<(), CliError> {
-    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
-        .map_err(|e| CliError::new(arg, format!("not a readable PNG: {e}")))?
-        .to_rgba8();
-    let px = img.pixels().count().max(1);
-    let chroma = |p: &image::Rgba<u8>| {
-        let [r, g, b, _] = p.0;
-        r.max(g).max(b) - r.min(g).min(b)
-    };
-    if want_direction {
-        if img.pixels().all(|p| chroma(p) <= 2) {
-            return Err(CliError::new(
-                arg,
-                "this is a grey image, which is a density map; a direction map is RGB with n = 2·(r, g)/255 − 1",
-            ));
-        }
-    } else {
-        let coloured = img.pixels().filter(|p| chroma(p) > 60).count();
-        if coloured * 2 > px {
-            return Err(CliError::new(
-                arg,
-                format!(
-                    "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
-                    100 * coloured / px
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
 fn sim_error(e: SimError) -> CliError {
     match &e {
         SimError::Invalid { field, .. } => {
@@ -137,7 +101,7 @@ pub fn run(a: SimulateArgs) -> CliResult {
     let density = match &a.density {
         Some(p) => {
             let bytes = read_input("--density", p)?;
-            check_kind("--density", &bytes, false)?;
+            super::check_kind("--density", &bytes, false)?;
             Some(
                 DensityMap::from_png(&bytes, fabric, &limits)
                     .map_err(|e| CliError::new("--density", e))?,
@@ -148,7 +112,7 @@ pub fn run(a: SimulateArgs) -> CliResult {
     let direction = match &a.direction {
         Some(p) => {
             let bytes = read_input("--direction", p)?;
-            check_kind("--direction", &bytes, true)?;
+            super::check_kind("--direction", &bytes, true)?;
             Some(
                 DirectionMap::from_png(&bytes, fabric, &limits)
                     .map_err(|e| CliError::new("--direction", e))?,

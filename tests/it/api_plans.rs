@@ -319,6 +319,44 @@ async fn unknown_fields_are_422_naming_the_path() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arrays_are_not_objects() {
+    // serde's derive reads a struct from an array of its fields in order;
+    // the schema says object, and so does the service.
+    let app = spawn_app(|_| {}).await;
+    let p = invalid(
+        post_form(&app, small_form(json!([300, "dither"]))).await,
+        "params",
+    )
+    .await;
+    assert!(
+        p["detail"].as_str().unwrap().contains("a JSON object"),
+        "{p}"
+    );
+    invalid(
+        post_json(&app, json!([null, "flat", null, null, 64, {"points": 20}])).await,
+        "body",
+    )
+    .await;
+    invalid(
+        post_json(
+            &app,
+            json!({"density_example": "flat", "params": {"points": 50, "fabric_mm": [50, 50]}}),
+        )
+        .await,
+        "params.fabric_mm",
+    )
+    .await;
+    // Arrays where the schema has arrays still read.
+    let r = post_json(
+        &app,
+        json!({"density_example": "flat", "params": {"points": 50, "boundaries": [[[10, 10], [20, 20]]]}}),
+    )
+    .await;
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_huge_unknown_key_gives_a_bounded_problem() {
     let app = spawn_app(|_| {}).await;
     // 300 000 characters of key: the problem quotes it in its detail and

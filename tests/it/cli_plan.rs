@@ -192,6 +192,46 @@ fn bad_input_names_the_argument() {
         json(dir, "inline.json")["boundaries"],
         serde_json::json!([[[50.0, 10.0], [50.0, 90.0]]])
     );
+    // Maps of the wrong kind are used as given, with a note saying why
+    // they look wrong (`simulate` refuses them).
+    cli_ok(
+        dir,
+        &[
+            "maps",
+            "example",
+            "horizontal",
+            "--size",
+            "32",
+            "--out",
+            "hz.png",
+        ],
+    );
+    let out = cli(
+        dir,
+        &[
+            "plan",
+            "--density",
+            "hz.png",
+            "--direction",
+            "flat.png",
+            "--points",
+            "200",
+            "--planner",
+            "tree",
+            "--out",
+            "kinds.json",
+        ],
+    );
+    assert!(out.status.success(), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("note: --density:") && stderr.contains("looks like a direction map"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("note: --direction:") && stderr.contains("grey image"),
+        "{stderr}"
+    );
     std::fs::write(dir.join("nan.json"), "[[[10,10],[NaN,20]]]").unwrap();
     cli_err(
         dir,

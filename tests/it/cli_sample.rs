@@ -157,6 +157,8 @@ fn bad_sample_input_exits_2_naming_the_argument() {
         v
     };
     refused(d, &with("missing.png", &[]), "--density");
+    // A direction example is no density map (the service says the same).
+    refused(d, &with("example:horizontal", &[]), "--density");
     refused(d, &with("text.png", &[]), "--density");
     refused(d, &with("trunc.png", &[]), "--density");
     refused(d, &with("bomb.png", &[]), "--density");

@@ -133,7 +133,8 @@ fn simulate_bad_input_exits_2() {
     // Each names the limit it broke, a negative lattice included.
     for (arg, v, limit) in [
         ("--omega", "-0.1", "[0, 1]"),
-        ("--k-base", "-5", ">= 0"),
+        ("--k-base", "-5", "> 0"),
+        ("--k-base", "0", "> 0"),
         ("--lattice", "-5", "2..=300"),
     ] {
         let e = cli_err(dir.path(), &with(&[arg, v]), arg);
