@@ -219,6 +219,31 @@ pub fn read_input(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
 }
 
 /// Write an output file, naming `arg` on failure.
+/// Check before the work that `path` can be written as [`write_output`]
+/// writes it (its directory takes a file), so that a long solve or plan
+/// does not end in "cannot write" — nor leave one output of two written.
+pub fn check_writable(arg: &str, path: &Path) -> CliResult {
+    if std::fs::metadata(path).is_ok_and(|m| m.is_dir()) {
+        return Err(CliError::new(
+            arg,
+            format!("{} is a directory, not a file", path.display()),
+        ));
+    }
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+        // A device or pipe: written as it is.
+        return Ok(());
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut probe = dir.to_path_buf();
+    probe.push(format!(".anistitch.{}.probe", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|e| CliError::new(arg, format!("cannot write {}: {e}", path.display())))
+}
+
 pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
     let fail =
         |e: std::io::Error| CliError::new(arg, format!("cannot write {}: {e}", path.display()));

@@ -5,7 +5,7 @@
 //! `anistitch::pipeline`. Every bad argument is a one-line [`CliError`]
 //! naming it (exit status 2).
 
-use super::{CliError, CliResult, read_input, write_output};
+use super::{CliError, CliResult, check_writable, read_input, write_output};
 use anistitch::export::{ExportConfig, Format, Placement, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
 use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
@@ -236,6 +236,16 @@ pub fn run(a: PlanArgs) -> CliResult {
             "--reversed-map",
             "needs --direction (the map to reverse)",
         ));
+    }
+    check_writable("--out", &a.out)?;
+    for (arg, path) in [
+        ("--preview", &a.preview),
+        ("--reversed-map", &a.reversed_map),
+        ("--dst", &a.dst),
+    ] {
+        if let Some(p) = path {
+            check_writable(arg, p)?;
+        }
     }
     let cancel = AtomicBool::new(false);
     let doc = match (&a.points_csv, a.points) {

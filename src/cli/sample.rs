@@ -5,7 +5,7 @@
 //! y down) and optionally a preview PNG, and prints a summary. Nothing is
 //! computed here that the library does not already offer.
 
-use super::{CliError, CliResult, progress_bar, read_input, write_output};
+use super::{CliError, CliResult, check_writable, progress_bar, read_input, write_output};
 use anistitch::maps::{DecodeLimits, DensityMap, FabricSize, examples};
 use anistitch::sampling::{self, SampleConfig, SampleError, SamplingMethod};
 use clap::Args;
@@ -108,6 +108,10 @@ pub fn run(a: SampleArgs) -> CliResult {
     let density = DensityMap::from_png(&bytes, fabric, &DecodeLimits::default())
         .map_err(|e| CliError::new("--density", e))?;
     super::note_kind("--density", &bytes, false);
+    check_writable("--out", &a.out)?;
+    if let Some(path) = &a.preview {
+        check_writable("--preview", path)?;
+    }
     let cfg = SampleConfig {
         method,
         points,

@@ -15,7 +15,7 @@ use anistitch::sim::{
 };
 use clap::{Args, ValueEnum};
 
-use super::{CliError, CliResult, read_input, write_output};
+use super::{CliError, CliResult, check_writable, read_input, write_output};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum ScenarioArg {
@@ -159,6 +159,10 @@ pub fn run(a: SimulateArgs) -> CliResult {
         SolverArg::Newton => SolverKind::Newton,
         SolverArg::Stepping => SolverKind::Stepping,
     };
+    check_writable("--out", &a.out)?;
+    if let Some(path) = &a.render {
+        check_writable("--render", path)?;
+    }
     let t0 = Instant::now();
     let result = sim::simulate(&input).map_err(sim_error)?;
     let solve_time = t0.elapsed().as_secs_f64();
@@ -180,10 +184,16 @@ pub fn run(a: SimulateArgs) -> CliResult {
     }
     let text = serde_json::to_string_pretty(&json)
         .map_err(|e| CliError::new("--out", format!("cannot encode the result: {e}")))?;
+    // The render first: a render that fails leaves no result behind.
+    let png = match &a.render {
+        Some(_) => Some(
+            sim::render::render_png(&input, &result, &RenderOptions::default())
+                .map_err(|e| CliError::new("--render", e))?,
+        ),
+        None => None,
+    };
     write_output("--out", &a.out, text.as_bytes())?;
-    if let Some(path) = &a.render {
-        let png = sim::render::render_png(&input, &result, &RenderOptions::default())
-            .map_err(|e| CliError::new("--render", e))?;
+    if let (Some(path), Some(png)) = (&a.render, png) {
         write_output("--render", path, &png)?;
     }
     if let Some(b) = &result.body {

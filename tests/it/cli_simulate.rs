@@ -142,6 +142,27 @@ fn simulate_bad_input_exits_2() {
         assert!(e.contains(limit), "{arg} {v}: no limit {limit} in: {e}");
         assert_eq!(e.trim().lines().count(), 1, "{e}");
     }
+    // An output that cannot be written is refused before the solve, and
+    // leaves the other output unwritten.
+    cli_err(
+        dir.path(),
+        &[
+            "simulate",
+            "--scenario",
+            "table",
+            "--out",
+            "r.json",
+            "--render",
+            "nowhere/x.png",
+        ],
+        "--render",
+    );
+    assert!(!dir.path().join("r.json").exists());
+    cli_err(
+        dir.path(),
+        &["simulate", "--scenario", "table", "--out", "nowhere/r.json"],
+        "--out",
+    );
     // Maps of the wrong kind.
     cli_err(dir.path(), &with(&["--direction", "d.png"]), "--direction");
     cli_err(dir.path(), &with(&["--density", "n.png"]), "--density");
