@@ -136,6 +136,9 @@ pub fn plan_error(e: PlanError) -> CliError {
 /// Parse a points CSV: optional header line, then `x,y` in mm per line.
 pub fn parse_points_csv(text: &str) -> Result<Vec<[f64; 2]>, String> {
     let mut pts = Vec::new();
+    // The first line, when it is no pair of numbers, is taken as a header;
+    // kept to name it if nothing follows.
+    let mut header: Option<String> = None;
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() {
@@ -154,7 +157,7 @@ pub fn parse_points_csv(text: &str) -> Result<Vec<[f64; 2]>, String> {
                 }
                 pts.push(p);
             }
-            _ if k == 0 && pts.is_empty() => {} // a header
+            _ if k == 0 && pts.is_empty() => header = Some(line.to_string()),
             _ => {
                 return Err(format!(
                     "line {}: `{line}` is not two numbers `x,y` in mm",
@@ -164,7 +167,12 @@ pub fn parse_points_csv(text: &str) -> Result<Vec<[f64; 2]>, String> {
         }
     }
     if pts.is_empty() {
-        return Err("no points in the file".to_string());
+        return Err(match header {
+            Some(h) => format!(
+                "no points in the file: line 1 `{h}` is not two numbers `x,y` in mm (read as a header) and no line follows it"
+            ),
+            None => "no points in the file".to_string(),
+        });
     }
     Ok(pts)
 }

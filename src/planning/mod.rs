@@ -377,7 +377,7 @@ pub fn plan_stitches(
                     cost: &model,
                     boundaries: &boundaries,
                     start,
-                    max_stitch: lim.max_stitch_mm,
+                    sew_within: lim.max_stitch_mm.max(cfg.radius_mm),
                     kicks: tsp::default_kicks(n),
                     seed: cfg.seed,
                 },

@@ -13,10 +13,13 @@
 //! reversal changes only the cut junctions and every move is evaluated in
 //! O(1)), then cut at its worst edge into the needle path. Edges that touch
 //! a no-go boundary carry a large penalty, so moves never add one; those
-//! the greedy could not avoid stay and become trimmed jumps. Under the
-//! thesis cost an edge longer than the longest stitch is priced as a jump
-//! (`JUMP_COST`, above any stitch), not by eq. 3.5, which tends to 0 with
-//! length (and with β > α grows without bound along the axis).
+//! the greedy could not avoid stay and become trimmed jumps. A tour edge
+//! within `sew_within` (the neighbour radius or the longest stitch,
+//! whichever is larger) is sewn, split by the walk where it is longer than
+//! the machine's stitch; a longer one is a jump, and under the thesis cost
+//! it is priced as one (`JUMP_COST`, above any stitch), not by eq. 3.5,
+//! which tends to 0 with length (and with β > α grows without bound along
+//! the axis).
 //!
 //! The array representation (reversing the shorter side) is adequate up to
 //! some 10⁵ points. This module does not know about needle events.
@@ -43,7 +46,11 @@ pub struct TspInput<'a> {
     pub cost: &'a CostModel,
     pub boundaries: &'a Boundaries,
     pub start: usize,
-    pub max_stitch: f64,
+    /// Longest tour edge sewn as a stitch (the walk splits one longer than
+    /// the machine's longest stitch, as it does the tree's); longer ones
+    /// are jumps. The pipeline passes the larger of the neighbour radius
+    /// and the longest stitch.
+    pub sew_within: f64,
     /// Double-bridge kicks of the iterated local search (0: plain local
     /// search); [`default_kicks`] is what the pipeline uses.
     pub kicks: usize,
@@ -257,8 +264,7 @@ struct Local<'a> {
     pts: &'a [[f64; 2]],
     cost: &'a CostModel,
     boundaries: &'a Boundaries,
-    /// Edges longer than this are jumps in the needle path (the longest
-    /// stitch).
+    /// Edges longer than this are jumps in the needle path (`sew_within`).
     jump_len: f64,
     /// What a jump costs ([`jump_price`]).
     jump_cost: f64,
@@ -721,8 +727,8 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
         pts: &lpts,
         cost: &lcost,
         boundaries: inp.boundaries,
-        jump_len: inp.max_stitch,
-        jump_cost: jump_price(&lcost, inp.max_stitch),
+        jump_len: inp.sew_within,
+        jump_cost: jump_price(&lcost, inp.sew_within),
     };
     let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     let metric = inp.cost.kind == CostKind::Length;
@@ -762,7 +768,7 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
         .map(|w| {
             let (a, b) = (w[0], w[1]);
             let blocked = !inp.boundaries.is_empty() && inp.boundaries.blocks(pts[a], pts[b]);
-            let jump = dist(pts[a], pts[b]) > inp.max_stitch || blocked;
+            let jump = dist(pts[a], pts[b]) > inp.sew_within || blocked;
             PlanEdge {
                 from: a,
                 to: b,
@@ -921,7 +927,7 @@ mod tests {
             cost: cm,
             boundaries: none,
             start: 0,
-            max_stitch: 12.1,
+            sew_within: 12.1,
             kicks,
             seed,
         }
@@ -1178,7 +1184,7 @@ mod tests {
             cost: &cm,
             boundaries: &none,
             start: 0,
-            max_stitch: 12.1,
+            sew_within: 12.1,
             kicks: default_kicks(n),
             seed: 3,
         };

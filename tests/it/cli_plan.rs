@@ -255,6 +255,10 @@ fn bad_input_names_the_argument() {
     cli_err(dir, &csv("out.csv"), "--points-csv");
     std::fs::write(dir.join("neg.csv"), "10,10\n-1,20\n").unwrap();
     cli_err(dir, &csv("neg.csv"), "--points-csv");
+    // A lone bad line is named, not taken silently as a header.
+    std::fs::write(dir.join("semi.csv"), "10;10\n").unwrap();
+    let e = cli_err(dir, &csv("semi.csv"), "--points-csv");
+    assert!(e.contains("`10;10`"), "{e}");
     cli_err(dir, &csv("missing.csv"), "--points-csv");
     // Both read the direction map, and there is none.
     for flag in [&["--omega-from-blue"][..], &["--target-scr", "0.5"]] {
@@ -755,4 +759,32 @@ fn thesis_tsp_tours_avoid_jumps_whatever_alpha_and_beta() {
         );
         assert_eq!(doc.stats.planned_jumps, long);
     }
+}
+
+#[test]
+fn tsp_sews_tour_edges_longer_than_the_longest_stitch_in_pieces() {
+    // Points about 2.6 mm apart and a 1.43 mm longest stitch: the tree's
+    // walk splits each edge into pieces; the TSP made every edge a jump
+    // ("none of the 4 086 events is a stitch"). Now both sew within the
+    // neighbour radius and split what is longer than the machine's stitch.
+    let (d, n) = example_maps("gradient", "horizontal");
+    let cancel = AtomicBool::new(false);
+    let mut p = params(Planner::Tsp, 0.5);
+    p.points = 1500;
+    p.limits.max_stitch_mm = 1.43;
+    p.limits.min_stitch_mm = 0.5;
+    let doc = pipeline::plan(&d, Some(&n), &p, &cancel).unwrap();
+    assert!(
+        doc.stats.planned_jumps * 100 <= doc.points.len(),
+        "{} jumps",
+        doc.stats.planned_jumps
+    );
+    assert!(doc.stats.planned_stitches + 1 >= doc.points.len() - doc.stats.planned_jumps);
+    let sewn = doc
+        .needle_events
+        .iter()
+        .filter(|e| e.kind == NeedleKind::Stitch)
+        .count();
+    assert!(sewn > doc.points.len(), "{sewn} stitches");
+    check_limits(&doc);
 }
