@@ -333,7 +333,9 @@ pub fn sample(
             out.dither = Some(layout);
         }
         SamplingMethod::Stratified => {
-            let (layout, _) = stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation);
+            let (layout, _) =
+                stratified::choose_layout(&grid, n, cfg.subgrid, cfg.inflation, cancel)
+                    .ok_or(SampleError::Cancelled)?;
             let (points, layout) = stratified::sample_exactly(&grid, &layout, n, &mut rng);
             out.points = points;
             out.stratified = Some(layout);

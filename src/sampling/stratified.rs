@@ -30,6 +30,7 @@
 use super::grid::Grid;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The cell grid and parameters a stratified sample used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -92,7 +93,8 @@ pub fn choose_layout(
     n: usize,
     subgrid: Option<u32>,
     inflation: u32,
-) -> (StratifiedLayout, usize) {
+    cancel: &AtomicBool,
+) -> Option<(StratifiedLayout, usize)> {
     let gs: Vec<u32> = match subgrid {
         Some(g) => vec![g],
         None => match start_subgrid(grid, n, inflation) {
@@ -125,8 +127,12 @@ pub fn choose_layout(
         (Shapes::WIDE, Shapes::WIDE_BUDGET),
     ] {
         for &g in &gs {
+            if cancel.load(Ordering::Relaxed) {
+                return None;
+            }
             let fallback = best.is_none();
-            let Some(b) = best_for_subgrid(grid, n, g, inflation, shape, &mut budget, fallback)
+            let Some(b) =
+                best_for_subgrid(grid, n, g, inflation, shape, &mut budget, fallback, cancel)
             else {
                 continue;
             };
@@ -136,12 +142,13 @@ pub fn choose_layout(
             }
             if within {
                 let (_, layout, t) = best.expect("set above");
-                return (layout, t);
+                return Some((layout, t));
             }
         }
     }
-    let (_, layout, t) = best.expect("at least one subgrid is tried");
-    (layout, t)
+    // Cancelled inside the first g's search: nothing was chosen.
+    let (_, layout, t) = best?;
+    Some((layout, t))
 }
 
 /// The map's mean ρ over the fabric (floored so that estimates stay finite).
@@ -193,11 +200,13 @@ impl Shapes {
     };
     /// Cell means the wide pass computes at most (≈ 0.1 s).
     const WIDE_BUDGET: usize = 50_000_000;
-    /// Cell means the near-square pass computes at most (≈ 0.5 s). It was
-    /// unbounded: on a light map (a 128² white map with one black pixel)
-    /// the estimate asks for ~10⁵ cells per grid and the pass tried ~10⁴
-    /// grids per g, so 500 points took 30 s, ignoring the plan deadline.
-    const NEAR_SQUARE_BUDGET: usize = 250_000_000;
+    /// Cell means the near-square pass computes at most (≈ 1 s at the
+    /// ≈ 45 ns a cell mean took on that map). It was unbounded: on a light
+    /// map (a 128² white map with one black pixel) the estimate asks for
+    /// ~10⁵ cells per grid and the pass tried ~10⁴ grids per g, so 500
+    /// points took 30 s, ignoring the plan deadline (the search now also
+    /// checks the cancellation flag between grids).
+    const NEAR_SQUARE_BUDGET: usize = 20_000_000;
 }
 
 /// The layout of sub-grid g nearest `n` among `shape`'s cell grids, or None
@@ -213,6 +222,7 @@ fn best_for_subgrid(
     shape: Shapes,
     budget: &mut usize,
     fallback: bool,
+    cancel: &AtomicBool,
 ) -> Option<Candidate> {
     const MAX_CELLS_PER_SIDE: usize = 2048;
     let mean = mean_density(grid);
@@ -252,6 +262,9 @@ fn best_for_subgrid(
             rows_of(columns)
         };
         for rows in rows_range {
+            if cancel.load(Ordering::Relaxed) {
+                return best;
+            }
             let layout = StratifiedLayout {
                 columns,
                 rows,

@@ -561,6 +561,16 @@ fn progress_is_reported_and_cancel_stops() {
     )
     .unwrap_err();
     assert_eq!(err, SampleError::Cancelled);
+    // The stratified layout search reads the flag too (a plan's deadline
+    // sets it).
+    let err = sample(
+        &map,
+        &cfg(SamplingMethod::Stratified, 800),
+        &|_| {},
+        &AtomicBool::new(true),
+    )
+    .unwrap_err();
+    assert_eq!(err, SampleError::Cancelled);
 }
 
 #[test]
