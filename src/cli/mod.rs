@@ -219,6 +219,15 @@ pub fn read_input(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
 }
 
 /// Write an output file, naming `arg` on failure.
+/// The directory an output file is written in (`.` for a bare name): where
+/// `write_output` puts its temporary file and `check_writable` its probe.
+fn directory_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    }
+}
+
 /// Check before the work that `path` can be written as [`write_output`]
 /// writes it (its directory takes a file), so that a long solve or plan
 /// does not end in "cannot write" — nor leave one output of two written.
@@ -233,10 +242,7 @@ pub fn check_writable(arg: &str, path: &Path) -> CliResult {
         // A device or pipe: written as it is.
         return Ok(());
     }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
+    let dir = directory_of(path);
     let mut probe = dir.to_path_buf();
     probe.push(format!(".anistitch.{}.probe", std::process::id()));
     std::fs::write(&probe, b"")
@@ -255,10 +261,7 @@ pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
     // A file is written beside itself and renamed into place, so a failed
     // write (a full disk, a file-size limit, a kill) leaves neither a
     // half-written file a machine would read nor a lost older one.
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
+    let dir = directory_of(path);
     let name = path.file_name().map_or_else(
         || std::ffi::OsString::from("out"),
         std::ffi::OsStr::to_os_string,
