@@ -22,6 +22,10 @@ pub struct PlanInputs {
     pub direction: Option<DirectionMap>,
     /// The parameters, `fabric_mm` being the maps' fabric.
     pub params: PlanParams,
+    /// Why a map looks like the other kind (a swapped upload), if it does:
+    /// the plan goes on with the maps as given (`maps::DensityMap::from_png_noted`).
+    pub density_note: Option<String>,
+    pub direction_note: Option<String>,
 }
 
 /// Why the inputs were refused. Each names the part (`density`,
@@ -74,7 +78,8 @@ impl InputError {
                     Some(format!("{limit} bytes of decoder allocation"))
                 }
                 MapError::Fabric(_) => Some(format!(
-                    "each side finite, > 0 and <= {} mm",
+                    "each side in [{}, {}] mm",
+                    crate::maps::FabricSize::MIN_SIDE_MM,
                     crate::maps::FabricSize::MAX_SIDE_MM
                 )),
                 _ => None,
@@ -88,7 +93,8 @@ impl InputError {
                     }
                     "target_scr" => Some(format!("[0, {}]", crate::pipeline::MAX_TARGET_SCR)),
                     "fabric_mm" => Some(format!(
-                        "each side finite, > 0 and <= {} mm",
+                        "each side in [{}, {}] mm",
+                        crate::maps::FabricSize::MIN_SIDE_MM,
                         crate::maps::FabricSize::MAX_SIDE_MM
                     )),
                     _ => None,
@@ -106,6 +112,7 @@ impl InputError {
                     }
                     B::SelfIntersecting { .. } => "no self-intersection".into(),
                     B::TooMany { what, limit, .. } => format!("{limit} {what}"),
+                    B::TooDense { limit } => format!("{limit} pairs of nearby segments"),
                 }),
                 PlanError::Planning(P::TooManyPoints { limit, .. }) => Some(format!("1..={limit}")),
                 _ => None,
@@ -141,7 +148,7 @@ fn boundary_field(b: &crate::planning::BoundaryError) -> String {
         | B::OutOfRange {
             polyline, point, ..
         } => format!("boundaries[{polyline}][{point}]"),
-        B::TooMany { .. } => "boundaries".into(),
+        B::TooMany { .. } | B::TooDense { .. } => "boundaries".into(),
     }
 }
 
@@ -158,15 +165,19 @@ impl PlanInputs {
         let fabric = params.fabric_mm;
         fabric.validate().map_err(|e| PlanError::Invalid {
             field: "fabric_mm",
-            message: e.to_string(),
+            message: crate::fields::say_once(&["fabric_mm"], e),
         })?;
-        let density = DensityMap::from_png(density_png, fabric, limits)?;
+        let (density, density_note) = DensityMap::from_png_noted(density_png, fabric, limits)?;
         if density.values().iter().all(|&r| r <= 0.0) {
             return Err(InputError::EmptyDensity);
         }
-        let direction = direction_png
-            .map(|b| DirectionMap::from_png(b, fabric, limits))
-            .transpose()?;
+        let (direction, direction_note) = match direction_png {
+            Some(b) => {
+                let (map, note) = DirectionMap::from_png_noted(b, fabric, limits)?;
+                (Some(map), note)
+            }
+            None => (None, None),
+        };
         let mut params = params.clone();
         params.fabric_mm = density.fabric();
         params.validate()?;
@@ -174,6 +185,8 @@ impl PlanInputs {
             density,
             direction,
             params,
+            density_note,
+            direction_note,
         })
     }
 

@@ -82,8 +82,9 @@ impl CpuPool {
     }
 
     /// Run `work` on the blocking pool under the limits. `work` receives the
-    /// cancellation flag and must poll it; after `deadline` the flag is
-    /// raised and the caller gets [`CpuError::Deadline`] at once.
+    /// cancellation flag and must poll it; `deadline` after the call (the
+    /// wait for a slot included) the flag is raised and the caller gets
+    /// [`CpuError::Deadline`] at once.
     pub async fn run<T, F>(&self, deadline: Duration, work: F) -> Result<T, CpuError>
     where
         T: Send + 'static,
@@ -100,10 +101,17 @@ impl CpuPool {
                 slots: self.slots,
                 queue: self.queue,
             })?;
+        // The deadline covers the wait for a slot too: a request queued
+        // behind work that will not end soon is answered at its deadline
+        // instead of waiting for as long as that work runs.
+        let t0 = tokio::time::Instant::now();
         self.gauges.queued.fetch_add(1, Ordering::Relaxed);
-        let slot = self.run.clone().acquire_owned().await;
+        let slot = tokio::time::timeout(deadline, self.run.clone().acquire_owned()).await;
         self.gauges.queued.fetch_sub(1, Ordering::Relaxed);
-        let slot = slot.map_err(|_| CpuError::ShuttingDown)?;
+        let slot = slot
+            .map_err(|_| CpuError::Deadline { deadline })?
+            .map_err(|_| CpuError::ShuttingDown)?;
+        let left = deadline.saturating_sub(t0.elapsed());
         let cancel = Arc::new(AtomicBool::new(false));
         let flag = cancel.clone();
         let gauges = self.gauges.clone();
@@ -122,7 +130,7 @@ impl CpuPool {
                 Ok(Err(p)) => Err(CpuError::Panicked(panic_text(&p))),
                 Err(e) => Err(CpuError::Panicked(e.to_string())),
             },
-            _ = tokio::time::sleep(deadline) => {
+            _ = tokio::time::sleep(left) => {
                 cancel.store(true, Ordering::SeqCst);
                 Err(CpuError::Deadline { deadline })
             }
@@ -196,6 +204,49 @@ mod tests {
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
         assert_eq!(pool.run(Duration::from_secs(1), |_| 3).await, Ok(3));
+    }
+
+    #[tokio::test]
+    async fn a_queued_job_is_answered_at_its_deadline_and_never_runs() {
+        // One slot held by work that ignores its flag: the queued job's
+        // deadline covers its wait, and once it gave up it never runs.
+        let pool = CpuPool::new(1, 1);
+        let gate = Arc::new(AtomicBool::new(false));
+        let g = gate.clone();
+        let hog = tokio::spawn({
+            let p = pool.clone();
+            async move {
+                p.run(Duration::from_millis(20), move |_| {
+                    while !g.load(Ordering::SeqCst) {
+                        std::thread::sleep(Duration::from_millis(2));
+                    }
+                })
+                .await
+            }
+        });
+        while pool.running() == 0 {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        let ran = Arc::new(AtomicBool::new(false));
+        let r = ran.clone();
+        let t0 = std::time::Instant::now();
+        let queued = pool
+            .run(Duration::from_millis(100), move |_| {
+                r.store(true, Ordering::SeqCst)
+            })
+            .await;
+        assert_eq!(
+            queued,
+            Err(CpuError::Deadline {
+                deadline: Duration::from_millis(100)
+            })
+        );
+        assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+        assert_eq!(pool.queued(), 0);
+        gate.store(true, Ordering::SeqCst);
+        assert!(matches!(hog.await.unwrap(), Err(CpuError::Deadline { .. })));
+        assert_eq!(pool.run(Duration::from_secs(1), |_| 5).await, Ok(5));
+        assert!(!ran.load(Ordering::SeqCst));
     }
 
     #[tokio::test]

@@ -224,6 +224,11 @@ pub struct MapInfo {
     pub source: String,
     pub width_px: u32,
     pub height_px: u32,
+    /// Present when the map looks like the other kind (a grey direction
+    /// map, a mostly coloured density map: swapped parts?). The plan used
+    /// it as given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 /// The plan's input maps.
@@ -764,10 +769,11 @@ fn run_plan(
         .plan(cancel)
         .map_err(|e| input_error(InputError::Params(e), dfield, rfield))?;
     let files = plan_run::render(&doc, inputs.direction.as_ref(), &Format::ALL);
-    let info = |src: &MapSource, w: u32, h: u32| MapInfo {
+    let info = |src: &MapSource, w: u32, h: u32, note: &Option<String>| MapInfo {
         source: src.label(),
         width_px: w,
         height_px: h,
+        note: note.clone(),
     };
     Ok(Planned {
         params: serde_json::to_value(&doc.params).map_err(|e| ApiError::Internal(e.to_string()))?,
@@ -777,9 +783,12 @@ fn run_plan(
                 &job.density,
                 inputs.density.width(),
                 inputs.density.height(),
+                &inputs.density_note,
             ),
             direction: match (&job.direction, &inputs.direction) {
-                (Some(src), Some(d)) => Some(info(src, d.width(), d.height())),
+                (Some(src), Some(d)) => {
+                    Some(info(src, d.width(), d.height(), &inputs.direction_note))
+                }
                 _ => None,
             },
         },

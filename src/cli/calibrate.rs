@@ -4,7 +4,7 @@
 //! Only argument parsing and file writing; the measuring is
 //! `anistitch::pipeline::calibrate`.
 
-use super::{CliError, CliResult, write_output};
+use super::{CliError, CliResult, check_outputs, write_output};
 use anistitch::pipeline::{self, CalibrationConfig, Planner, SamplingMethod};
 use clap::Args;
 use std::path::PathBuf;
@@ -42,6 +42,8 @@ pub fn run(a: CalibrateArgs) -> CliResult {
         seed: a.seed,
         ..Default::default()
     };
+    // Before the minutes of planning, not after them.
+    check_outputs(&[("--out", Some(&a.out))])?;
     let table =
         pipeline::calibrate(&cfg, &AtomicBool::new(false)).map_err(super::plan::plan_error)?;
     let mut bytes = serde_json::to_vec_pretty(&table).expect("table serialises");

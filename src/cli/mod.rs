@@ -21,8 +21,9 @@ mod serve;
 mod simulate;
 
 use clap::{Parser, Subcommand};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Parser)]
 #[command(
@@ -89,6 +90,34 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
+/// Set by the first Ctrl-C once [`catch_interrupt`] is installed.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// SIGINT as a request to stop, for commands that can stop cleanly
+/// (`optimize`): the work polls the returned flag, stops at its next
+/// evaluation and the command writes what it found (exit 130). A second
+/// Ctrl-C ends the process at once, as an uncaught one would.
+pub fn catch_interrupt() -> &'static AtomicBool {
+    #[cfg(unix)]
+    {
+        extern "C" fn on_sigint(_: libc::c_int) {
+            // Only async-signal-safe operations: an atomic swap, _exit.
+            if INTERRUPTED.swap(true, Ordering::SeqCst) {
+                // SAFETY: _exit is async-signal-safe and ends the process.
+                unsafe { libc::_exit(130) };
+            }
+        }
+        // SAFETY: the handler only touches an atomic and calls _exit.
+        unsafe {
+            libc::signal(
+                libc::SIGINT,
+                on_sigint as extern "C" fn(libc::c_int) as libc::sighandler_t,
+            );
+        }
+    }
+    &INTERRUPTED
+}
+
 pub fn run() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -119,6 +148,8 @@ pub fn run() -> ExitCode {
         Command::Optimize(args) => optimize::run(args),
     };
     match result {
+        // Stopped by Ctrl-C, with its partial result written.
+        Ok(()) if INTERRUPTED.load(Ordering::SeqCst) => ExitCode::from(130),
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}: {}", e.arg, e.message.replace('\n', " "));
@@ -147,47 +178,11 @@ fn usage_error(e: clap::Error) -> ExitCode {
     ExitCode::from(2)
 }
 
-/// A grey PNG has r = g = b everywhere: as a direction map it would mean a
-/// diagonal axis of varying length everywhere, never what a designer means.
-/// A density map whose pixels are mostly strongly coloured is most likely a
-/// direction map (colour density maps are converted to grey, so this only
-/// refuses images where colour dominates). `simulate` refuses such maps;
-/// `plan` and `sample` print the reason as a note (`note_kind`) and go on.
-pub fn check_kind(arg: &str, bytes: &[u8], want_direction: bool) -> Result<(), CliError> {
-    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
-        .map_err(|e| CliError::new(arg, format!("not a readable PNG: {e}")))?
-        .to_rgba8();
-    let px = img.pixels().count().max(1);
-    let chroma = |p: &image::Rgba<u8>| {
-        let [r, g, b, _] = p.0;
-        r.max(g).max(b) - r.min(g).min(b)
-    };
-    if want_direction {
-        if img.pixels().all(|p| chroma(p) <= 2) {
-            return Err(CliError::new(
-                arg,
-                "this is a grey image, which is a density map; a direction map is RGB with n = 2·(r, g)/255 − 1",
-            ));
-        }
-    } else {
-        let coloured = img.pixels().filter(|p| chroma(p) > 60).count();
-        if coloured * 2 > px {
-            return Err(CliError::new(
-                arg,
-                format!(
-                    "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
-                    100 * coloured / px
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// [`check_kind`] as a note on stderr: the map is used as given.
-pub fn note_kind(arg: &str, bytes: &[u8], want_direction: bool) {
-    if let Err(e) = check_kind(arg, bytes, want_direction) {
-        eprintln!("note: {}: {}", e.arg, e.message);
+/// Print a map's kind note (`from_png_noted`) on stderr: `plan` and
+/// `sample` use the map as given (`simulate` refuses it instead).
+pub fn print_note(arg: &str, note: Option<String>) {
+    if let Some(n) = note {
+        eprintln!("note: {arg}: {n}");
     }
 }
 
@@ -231,6 +226,45 @@ fn directory_of(path: &Path) -> &Path {
 /// Check before the work that `path` can be written as [`write_output`]
 /// writes it (its directory takes a file), so that a long solve or plan
 /// does not end in "cannot write" — nor leave one output of two written.
+/// [`check_writable`] for each output a command will write, before the
+/// work, and that no two of them name the same file (`--render` equal to
+/// `--out` replaced result.json with the PNG). A device or pipe may be
+/// shared (`/dev/null` for both).
+pub fn check_outputs(outputs: &[(&str, Option<&Path>)]) -> CliResult {
+    let mut seen: Vec<(&str, PathBuf)> = Vec::new();
+    for &(arg, path) in outputs {
+        let Some(path) = path else { continue };
+        check_writable(arg, path)?;
+        if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+            continue;
+        }
+        let id = file_identity(path);
+        if let Some((first, _)) = seen.iter().find(|(_, p)| *p == id) {
+            return Err(CliError::new(
+                arg,
+                format!(
+                    "{} is also given as {first}; give each output its own file",
+                    path.display()
+                ),
+            ));
+        }
+        seen.push((arg, id));
+    }
+    Ok(())
+}
+
+/// A path as the file it names: its directory resolved (links, `..`,
+/// `./`), so `a.json` and `./x/../a.json` compare equal before either
+/// exists.
+fn file_identity(path: &Path) -> PathBuf {
+    let dir = std::fs::canonicalize(directory_of(path))
+        .unwrap_or_else(|_| directory_of(path).to_path_buf());
+    match path.file_name() {
+        Some(name) => dir.join(name),
+        None => path.to_path_buf(),
+    }
+}
+
 pub fn check_writable(arg: &str, path: &Path) -> CliResult {
     if std::fs::metadata(path).is_ok_and(|m| m.is_dir()) {
         return Err(CliError::new(

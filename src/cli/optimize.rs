@@ -7,7 +7,6 @@
 //! is `anistitch::design`.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use anistitch::design::{
@@ -109,6 +108,7 @@ pub fn run(a: OptimizeArgs) -> CliResult {
     };
     config.validate().map_err(|e| match e {
         OptimizeError::Generations { .. } => CliError::new("--generations", e),
+        OptimizeError::CmaesOnly { .. } => CliError::new("--population", e),
         other => CliError::new("--method", other),
     })?;
     let problem = DesignProblem::new(scenario).map_err(|e| CliError::new("--scenario", e))?;
@@ -127,6 +127,7 @@ pub fn run(a: OptimizeArgs) -> CliResult {
     let ck_path = a.out.join("checkpoint.json");
     let mut ck_error: Option<CliError> = None;
     let pb = progress_bar(config.generations as u64, "optimize");
+    let interrupt = super::catch_interrupt();
     let t0 = Instant::now();
     let outcome = {
         let mut on_progress = |p: &Progress| {
@@ -150,14 +151,7 @@ pub fn run(a: OptimizeArgs) -> CliResult {
             progress: Some(&mut on_progress),
             checkpoint: Some(&mut on_checkpoint),
         };
-        design::optimize(
-            &config,
-            &problem,
-            &mut hooks,
-            &AtomicBool::new(false),
-            resume,
-        )
-        .map_err(|e| match e {
+        design::optimize(&config, &problem, &mut hooks, interrupt, resume).map_err(|e| match e {
             OptimizeError::ResumeMethod { .. }
             | OptimizeError::ResumeDimension { .. }
             | OptimizeError::ResumeMismatch { .. } => CliError::new("--resume", e),
@@ -185,6 +179,12 @@ pub fn run(a: OptimizeArgs) -> CliResult {
         &ck_path,
         &serde_json::to_vec(&outcome.checkpoint).map_err(|e| CliError::new("--out", e))?,
     )?;
+    if outcome.cancelled {
+        eprintln!(
+            "interrupted: the best design so far is written to {dir}; continue the run with --resume {dir}",
+            dir = a.out.display()
+        );
+    }
     let r = &report.result;
     let fmt = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.4}"));
     println!(

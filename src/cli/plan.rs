@@ -5,7 +5,7 @@
 //! `anistitch::pipeline`. Every bad argument is a one-line [`CliError`]
 //! naming it (exit status 2).
 
-use super::{CliError, CliResult, check_writable, read_input, write_output};
+use super::{CliError, CliResult, check_outputs, read_input, write_output};
 use anistitch::export::{ExportConfig, Format, Placement, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
 use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
@@ -232,9 +232,9 @@ pub fn run(a: PlanArgs) -> CliResult {
     let direction = match &a.direction {
         Some(p) => {
             let bytes = read_input("--direction", p)?;
-            let map = DirectionMap::from_png(&bytes, fabric, &limits)
+            let (map, note) = DirectionMap::from_png_noted(&bytes, fabric, &limits)
                 .map_err(|e| CliError::new("--direction", e))?;
-            super::note_kind("--direction", &bytes, true);
+            super::print_note("--direction", note);
             Some(map)
         }
         None => None,
@@ -245,16 +245,12 @@ pub fn run(a: PlanArgs) -> CliResult {
             "needs --direction (the map to reverse)",
         ));
     }
-    check_writable("--out", &a.out)?;
-    for (arg, path) in [
-        ("--preview", &a.preview),
-        ("--reversed-map", &a.reversed_map),
-        ("--dst", &a.dst),
-    ] {
-        if let Some(p) = path {
-            check_writable(arg, p)?;
-        }
-    }
+    check_outputs(&[
+        ("--out", Some(&a.out)),
+        ("--preview", a.preview.as_deref()),
+        ("--reversed-map", a.reversed_map.as_deref()),
+        ("--dst", a.dst.as_deref()),
+    ])?;
     let cancel = AtomicBool::new(false);
     let doc = match (&a.points_csv, a.points) {
         (Some(csv), _) => {
@@ -271,9 +267,9 @@ pub fn run(a: PlanArgs) -> CliResult {
                 return Err(CliError::new("--density", "is required with --points"));
             };
             let bytes = read_input("--density", dpath)?;
-            let density = DensityMap::from_png(&bytes, fabric, &limits)
+            let (density, note) = DensityMap::from_png_noted(&bytes, fabric, &limits)
                 .map_err(|e| CliError::new("--density", e))?;
-            super::note_kind("--density", &bytes, false);
+            super::print_note("--density", note);
             pipeline::plan(&density, direction.as_ref(), &params, &cancel).map_err(plan_error)?
         }
         (None, None) => {

@@ -5,7 +5,7 @@
 //! y down) and optionally a preview PNG, and prints a summary. Nothing is
 //! computed here that the library does not already offer.
 
-use super::{CliError, CliResult, check_writable, progress_bar, read_input, write_output};
+use super::{CliError, CliResult, check_outputs, progress_bar, read_input, write_output};
 use anistitch::maps::{DecodeLimits, DensityMap, FabricSize, examples};
 use anistitch::sampling::{self, SampleConfig, SampleError, SamplingMethod};
 use clap::Args;
@@ -105,13 +105,10 @@ pub fn run(a: SampleArgs) -> CliResult {
         }
         None => read_input("--density", std::path::Path::new(&a.density))?,
     };
-    let density = DensityMap::from_png(&bytes, fabric, &DecodeLimits::default())
+    let (density, note) = DensityMap::from_png_noted(&bytes, fabric, &DecodeLimits::default())
         .map_err(|e| CliError::new("--density", e))?;
-    super::note_kind("--density", &bytes, false);
-    check_writable("--out", &a.out)?;
-    if let Some(path) = &a.preview {
-        check_writable("--preview", path)?;
-    }
+    super::print_note("--density", note);
+    check_outputs(&[("--out", Some(&a.out)), ("--preview", a.preview.as_deref())])?;
     let cfg = SampleConfig {
         method,
         points,
@@ -153,7 +150,9 @@ pub fn run(a: SampleArgs) -> CliResult {
     let mut csv = String::with_capacity(out.points.len() * 24 + 16);
     csv.push_str("x_mm,y_mm\n");
     for p in &out.points {
-        let _ = writeln!(csv, "{:.6},{:.6}", p[0], p[1]);
+        // Shortest round-trip form: the CSV holds exactly the points sampled
+        // (6 decimals put points of a tiny fabric on its border).
+        let _ = writeln!(csv, "{},{}", p[0], p[1]);
     }
     write_output("--out", &a.out, csv.as_bytes())?;
     if let Some(path) = &a.preview {

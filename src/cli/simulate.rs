@@ -15,7 +15,7 @@ use anistitch::sim::{
 };
 use clap::{Args, ValueEnum};
 
-use super::{CliError, CliResult, check_writable, read_input, write_output};
+use super::{CliError, CliResult, check_outputs, read_input, write_output};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum ScenarioArg {
@@ -98,25 +98,29 @@ fn sim_error(e: SimError) -> CliError {
 pub fn run(a: SimulateArgs) -> CliResult {
     let limits = DecodeLimits::default();
     let fabric = FabricSize::default();
+    // A map of the other kind would simulate a cloth nobody designed: the
+    // kind note (maps::from_png_noted) is an error here.
+    let refuse = |arg: &str, note: Option<String>| match note {
+        Some(n) => Err(CliError::new(arg, n)),
+        None => Ok(()),
+    };
     let density = match &a.density {
         Some(p) => {
             let bytes = read_input("--density", p)?;
-            super::check_kind("--density", &bytes, false)?;
-            Some(
-                DensityMap::from_png(&bytes, fabric, &limits)
-                    .map_err(|e| CliError::new("--density", e))?,
-            )
+            let (map, note) = DensityMap::from_png_noted(&bytes, fabric, &limits)
+                .map_err(|e| CliError::new("--density", e))?;
+            refuse("--density", note)?;
+            Some(map)
         }
         None => None,
     };
     let direction = match &a.direction {
         Some(p) => {
             let bytes = read_input("--direction", p)?;
-            super::check_kind("--direction", &bytes, true)?;
-            Some(
-                DirectionMap::from_png(&bytes, fabric, &limits)
-                    .map_err(|e| CliError::new("--direction", e))?,
-            )
+            let (map, note) = DirectionMap::from_png_noted(&bytes, fabric, &limits)
+                .map_err(|e| CliError::new("--direction", e))?;
+            refuse("--direction", note)?;
+            Some(map)
         }
         None => None,
     };
@@ -159,10 +163,7 @@ pub fn run(a: SimulateArgs) -> CliResult {
         SolverArg::Newton => SolverKind::Newton,
         SolverArg::Stepping => SolverKind::Stepping,
     };
-    check_writable("--out", &a.out)?;
-    if let Some(path) = &a.render {
-        check_writable("--render", path)?;
-    }
+    check_outputs(&[("--out", Some(&a.out)), ("--render", a.render.as_deref())])?;
     let t0 = Instant::now();
     let result = sim::simulate(&input).map_err(sim_error)?;
     let solve_time = t0.elapsed().as_secs_f64();
@@ -222,6 +223,13 @@ pub fn run(a: SimulateArgs) -> CliResult {
             },
             result.residual,
             solve_time
+        );
+    }
+    if result.converged_on == sim::Convergence::Resolution {
+        eprintln!(
+            "note: the residual {:.1e} is above the tolerance: the solve stopped at the positions' f64 resolution (converged_on: resolution in {}), which this stiff a cloth reaches first",
+            result.residual,
+            a.out.display()
         );
     }
     Ok(())

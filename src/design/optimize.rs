@@ -130,6 +130,13 @@ pub enum OptimizeError {
         "no candidate had a finite objective in {evaluations} evaluations: every simulation failed or a weighted term overflowed; check the terms' weights and the scenario"
     )]
     NoFiniteValue { evaluations: u64 },
+    /// A CMA-ES setting (population, restarts, target) given to an
+    /// adjoint run, whose L-BFGS has none of them: drop it, or use method
+    /// cmaes.
+    #[error(
+        "{field}: is a CMA-ES setting and method adjoint (L-BFGS) has no use for it; drop it or use method cmaes"
+    )]
+    CmaesOnly { field: &'static str },
     #[error(transparent)]
     Cma(#[from] CmaError),
 }
@@ -151,6 +158,18 @@ impl OptimizeConfig {
             return Err(OptimizeError::Memory {
                 value: self.lbfgs.memory,
             });
+        }
+        if self.method == Method::Adjoint {
+            // Silently ignoring them would let a user believe a population
+            // of 64 searched more widely than the default.
+            let unused = [
+                ("population", self.population.is_some()),
+                ("restarts", self.restarts != 0),
+                ("target", self.target.is_some()),
+            ];
+            if let Some((field, _)) = unused.into_iter().find(|(_, set)| *set) {
+                return Err(OptimizeError::CmaesOnly { field });
+            }
         }
         Ok(())
     }
@@ -650,6 +669,47 @@ mod tests {
         assert!(out.best_value < 1e-14, "{}", out.best_value);
         for v in &out.best_weights {
             assert!((v - 0.3).abs() < 1e-7);
+        }
+    }
+
+    #[test]
+    fn cmaes_settings_are_refused_for_adjoint_and_kept_for_cmaes() {
+        let adjoint = OptimizeConfig {
+            method: Method::Adjoint,
+            ..OptimizeConfig::default()
+        };
+        assert_eq!(adjoint.validate(), Ok(()));
+        for (cfg, field) in [
+            (
+                OptimizeConfig {
+                    population: Some(8),
+                    ..adjoint.clone()
+                },
+                "population",
+            ),
+            (
+                OptimizeConfig {
+                    restarts: 2,
+                    ..adjoint.clone()
+                },
+                "restarts",
+            ),
+            (
+                OptimizeConfig {
+                    target: Some(0.1),
+                    ..adjoint.clone()
+                },
+                "target",
+            ),
+        ] {
+            let e = cfg.validate().unwrap_err();
+            assert_eq!(e, OptimizeError::CmaesOnly { field });
+            assert!(e.to_string().starts_with(field), "{e}");
+            let cmaes = OptimizeConfig {
+                method: Method::Cmaes,
+                ..cfg
+            };
+            assert_eq!(cmaes.validate(), Ok(()), "{field} is a CMA-ES setting");
         }
     }
 

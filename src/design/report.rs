@@ -1,7 +1,7 @@
 //! The outputs of a design run, as named byte buffers: the best maps as
 //! 8-bit PNGs, the convergence plot, the history, before/after figures
-//! (the "after" ones re-simulated from the written PNGs, not from the
-//! optimizer's floating-point maps), renders, and the stitch plan and DST
+//! (both re-simulated from 8-bit PNGs: the "after" ones from the written
+//! files, not from the optimizer's floating-point maps), renders, and the stitch plan and DST
 //! of the best maps. The CLI writes them to a directory, the job runner
 //! stores them as artefacts.
 //!
@@ -230,25 +230,32 @@ pub fn build(
         ]);
         return Ok(DesignReport { result, files });
     }
-    // Before: the start maps.
-    let w0 = problem.initial();
-    let m0 = problem.maps(&w0).map_err(|e| e.to_string())?;
-    let r0 = problem
-        .simulate_maps(&m0.density, &m0.direction)
-        .map_err(|e| format!("the start maps do not simulate: {e}"))?;
-    let before = problem.score(&r0, &w0);
-    // After: the written 8-bit PNGs, decoded and simulated.
+    // Both sides as 8-bit PNGs, decoded and simulated: the after side is
+    // what was written, and measuring the start the same way keeps the
+    // rounding out of the comparison (a run whose best was its start
+    // reported 5.4354° → 5.4381°).
     let limits = DecodeLimits::default();
     let fabric = space.fabric();
-    let d = DensityMap::from_png(&density_png, fabric, &limits).map_err(|e| e.to_string())?;
-    let n = DirectionMap::from_png(&direction_png, fabric, &limits).map_err(|e| e.to_string())?;
+    let decode = |density: &[u8], direction: &[u8]| {
+        Ok::<_, String>((
+            DensityMap::from_png(density, fabric, &limits).map_err(|e| e.to_string())?,
+            DirectionMap::from_png(direction, fabric, &limits).map_err(|e| e.to_string())?,
+        ))
+    };
+    let w0 = problem.initial();
+    let m0 = problem.maps(&w0).map_err(|e| e.to_string())?;
+    let (d0, n0) = decode(&m0.density.to_png(), &m0.direction.to_png())?;
+    let r0 = problem
+        .simulate_maps(&d0, &n0)
+        .map_err(|e| format!("the start maps do not simulate: {e}"))?;
+    let before = problem.score(&r0, &w0);
+    let (d, n) = decode(&density_png, &direction_png)?;
     let r1 = problem
         .simulate_maps(&d, &n)
         .map_err(|e| format!("the best maps (as PNG) do not simulate: {e}"))?;
     let after = problem.score(&r1, w);
     let opts = RenderOptions::default();
-    let png0 = render_png(&problem.sim_input(&m0.density, &m0.direction), &r0, &opts)
-        .map_err(|e| e.to_string())?;
+    let png0 = render_png(&problem.sim_input(&d0, &n0), &r0, &opts).map_err(|e| e.to_string())?;
     let png1 = render_png(&problem.sim_input(&d, &n), &r1, &opts).map_err(|e| e.to_string())?;
     files.push(OutputFile {
         name: "render-before.png".into(),
@@ -262,6 +269,7 @@ pub fn build(
     });
     result["before"] = serde_json::to_value(Figures::from(&before)).map_err(|e| e.to_string())?;
     result["after"] = serde_json::to_value(Figures::from(&after)).map_err(|e| e.to_string())?;
+    result["before"]["from"] = "the start maps as 8-bit PNGs".into();
     result["after"]["from"] = "the 8-bit density.png and direction.png".into();
     if before.target > 0.0 && after.target.is_finite() {
         result["target_reduction"] = serde_json::json!(before.target / after.target.max(1e-300));
@@ -296,4 +304,42 @@ pub fn build(
         Err(e) => result["plan_refused"] = e.to_string().into(),
     }
     Ok(DesignReport { result, files })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::objective::DesignScenario;
+    use crate::design::optimize::{Hooks, optimize};
+    use std::sync::atomic::AtomicBool;
+
+    #[test]
+    fn a_best_that_is_the_start_reports_no_change() {
+        // Before and after are measured the same way (8-bit PNGs), so the
+        // same weights give the same figures, whatever the rounding does.
+        let mut sc = DesignScenario::table();
+        sc.lattice = 12;
+        sc.k = 2;
+        sc.map_px = 16;
+        sc.plan.points = 300;
+        let problem = DesignProblem::new(sc).unwrap();
+        let config = OptimizeConfig {
+            generations: 1,
+            population: Some(2),
+            ..OptimizeConfig::default()
+        };
+        let mut outcome = optimize(
+            &config,
+            &problem,
+            &mut Hooks::none(),
+            &AtomicBool::new(false),
+            None,
+        )
+        .unwrap();
+        outcome.best_weights = problem.initial();
+        let r = build(&problem, &config, &outcome, true).unwrap().result;
+        assert_eq!(r["before"]["tilt_deg"], r["after"]["tilt_deg"], "{r}");
+        assert_eq!(r["before"]["target"], r["after"]["target"], "{r}");
+        assert!(r["before"]["tilt_deg"].as_f64().unwrap() > 3.0, "{r}");
+    }
 }

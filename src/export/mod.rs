@@ -183,13 +183,15 @@ pub enum ExportError {
         value: f64,
     },
     #[error(
-        "events[{index}]: ({x_mm:.1}, {y_mm:.1}) mm is more than {limit_mm} mm from the hoop centre, beyond what any format can address"
+        "events[{index}]: ({x_mm:.1}, {y_mm:.1}) mm is more than {limit_mm} mm from the hoop centre, beyond what {what} can address"
     )]
     OutOfRange {
         index: usize,
         x_mm: f64,
         y_mm: f64,
         limit_mm: f64,
+        /// "a machine file" (3 m) or "any format" (the CSV and SVG bound).
+        what: &'static str,
     },
     #[error("label: {reason} (got {label:?})")]
     Label { label: String, reason: &'static str },
@@ -217,7 +219,15 @@ pub enum ExportError {
 struct Prepared {
     machine: Vec<MachineEvent>,
     frame: MachineFrame,
+    /// The first event beyond the machine files' range
+    /// (`frame::MAX_ABS_UNITS`): those are refused with it; CSV and SVG,
+    /// in mm, are still written (a 10 m fabric is a valid plan to look at).
+    beyond_machine_range: Option<ExportError>,
 }
+
+/// Largest absolute coordinate of a CSV or SVG file, in machine units
+/// (100 m): ten times the largest fabric, and far inside i32.
+const MAX_ABS_UNITS_TEXT: i32 = 1_000_000;
 
 fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, ExportError> {
     cfg.limits.validate()?;
@@ -327,21 +337,30 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
     }
     // events is not empty here, so the bounds are real.
     let frame = MachineFrame::for_bounds(cfg.placement, Some(bounds));
-    let limit = frame::MAX_ABS_UNITS as f64;
-    let out_of_range = |e: &NeedleEvent| {
-        let (x, y) = frame.to_machine_f64(e.x, e.y);
-        x.abs() > limit || y.abs() > limit
-    };
     // Indexed parallel passes: the first offender by index, then a collect
     // that writes each event in place (no per-thread lists to join).
-    if let Some(index) = events.par_iter().position_first(out_of_range) {
-        let (x, y) = frame.to_machine_f64(events[index].x, events[index].y);
-        return Err(ExportError::OutOfRange {
-            index,
-            x_mm: x / frame::UNITS_PER_MM,
-            y_mm: y / frame::UNITS_PER_MM,
-            limit_mm: limit / frame::UNITS_PER_MM,
-        });
+    let first_beyond = |limit: i32, what: &'static str| {
+        let limit = limit as f64;
+        let out_of_range = |e: &NeedleEvent| {
+            let (x, y) = frame.to_machine_f64(e.x, e.y);
+            x.abs() > limit || y.abs() > limit
+        };
+        events.par_iter().position_first(out_of_range).map(|index| {
+            let (x, y) = frame.to_machine_f64(events[index].x, events[index].y);
+            ExportError::OutOfRange {
+                index,
+                x_mm: x / frame::UNITS_PER_MM,
+                y_mm: y / frame::UNITS_PER_MM,
+                limit_mm: limit / frame::UNITS_PER_MM,
+                what,
+            }
+        })
+    };
+    let beyond_machine_range = first_beyond(frame::MAX_ABS_UNITS, "a machine file");
+    if beyond_machine_range.is_some()
+        && let Some(e) = first_beyond(MAX_ABS_UNITS_TEXT, "any format")
+    {
+        return Err(e);
     }
     let machine: Vec<MachineEvent> = events
         .par_iter()
@@ -355,7 +374,11 @@ fn prepare(events: &[NeedleEvent], cfg: &ExportConfig) -> Result<Prepared, Expor
             }
         })
         .collect();
-    Ok(Prepared { machine, frame })
+    Ok(Prepared {
+        machine,
+        frame,
+        beyond_machine_range,
+    })
 }
 
 impl Prepared {
@@ -370,7 +393,11 @@ pub fn safety_report(
     events: &[NeedleEvent],
     cfg: &ExportConfig,
 ) -> Result<SafetyReport, ExportError> {
-    prepare(events, cfg).map(|p| p.report(cfg))
+    let p = prepare(events, cfg)?;
+    match p.beyond_machine_range {
+        Some(e) => Err(e),
+        None => Ok(p.report(cfg)),
+    }
 }
 
 /// Write `events` as a `format` file. A path that breaks a machine limit
@@ -383,6 +410,11 @@ pub fn export(
     cfg: &ExportConfig,
 ) -> Result<Exported, ExportError> {
     let p = prepare(events, cfg)?;
+    if format.is_machine_file()
+        && let Some(e) = &p.beyond_machine_range
+    {
+        return Err(e.clone());
+    }
     // The report and the writer only read the machine events: run them
     // side by side and drop the bytes if the report refuses the path.
     let (report, bytes) = rayon::join(|| p.report(cfg), || write(&p, format, cfg));
@@ -405,7 +437,10 @@ pub fn export_many(
         || {
             formats
                 .par_iter()
-                .map(|&f| write(&p, f, cfg))
+                .map(|&f| match &p.beyond_machine_range {
+                    Some(e) if f.is_machine_file() => Err(e.clone()),
+                    _ => write(&p, f, cfg),
+                })
                 .collect::<Vec<_>>()
         },
     );
@@ -553,6 +588,27 @@ mod tests {
         )
         .unwrap_err();
         assert!(matches!(e, ExportError::OutOfRange { index: 1, .. }), "{e}");
+        // CSV and SVG are in mm and for looking at any design: written,
+        // with the far point where it is (CSV: absolute mm, +y up).
+        let origin = ExportConfig {
+            placement: Placement::Origin {
+                x_mm: 0.0,
+                y_mm: 0.0,
+            },
+            ..Default::default()
+        };
+        let csv = export(&far, Format::Csv, &origin).unwrap();
+        let text = String::from_utf8(csv.bytes).unwrap();
+        assert!(text.contains("5000"), "{text}");
+        assert!(export(&far, Format::Svg, &origin).is_ok());
+        let many = export_many(&far, &Format::ALL, &origin).unwrap();
+        for (f, r) in Format::ALL.iter().zip(&many) {
+            assert_eq!(r.is_ok(), !f.is_machine_file(), "{f:?}: {r:?}");
+        }
+        // Beyond 100 km nothing can be written.
+        let absurd = [NeedleEvent::stitch(0.0, 0.0), NeedleEvent::jump(2e5, 0.0)];
+        let e = export(&absurd, Format::Csv, &origin).unwrap_err();
+        assert!(e.to_string().contains("any format"), "{e}");
     }
 
     #[test]

@@ -479,8 +479,7 @@ impl JobDb {
              revision = revision + 1 \
              WHERE id = $1 \
              AND (status = 'enqueued' OR (status = 'processing' AND lease_until_ms < $3)) \
-             AND (attempt < $5 OR (status = 'processing' AND lease_owner IS NULL) \
-                  OR (cancel_requested = 1 AND attempt <= $5)) \
+             AND (attempt <= $5 OR (status = 'processing' AND lease_owner IS NULL)) \
              RETURNING {COLS}"
         );
         let raw: Option<RawJob> = on_pool!(self, p => sqlx::query_as(sqlx::AssertSqlSafe(q))

@@ -440,6 +440,7 @@ impl JobRunner for OptimizeJob {
                     format!("{value} is outside {range}"),
                 )
             }
+            e @ OptimizeError::CmaesOnly { field } => JobError::invalid(field, e),
             other => JobError::invalid("params", other),
         })?;
         // Builds the map space: every remaining error surfaces now.

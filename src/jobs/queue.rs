@@ -74,7 +74,7 @@ async fn run_sqlite(
         .poll_with_interval(cfg.poll_interval);
     WorkerBuilder::new(name)
         .backend(backend)
-        .concurrency(cfg.max_concurrent)
+        .concurrency(cfg.claimed_at_once())
         .data(sys.clone())
         .build(handle)
         .run_until(signal)
@@ -98,7 +98,7 @@ async fn run_postgres(
         .poll_with_interval(cfg.poll_interval);
     WorkerBuilder::new(name)
         .backend(backend)
-        .concurrency(cfg.max_concurrent)
+        .concurrency(cfg.claimed_at_once())
         .data(sys.clone())
         .build(handle)
         .run_until(signal)

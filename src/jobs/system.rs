@@ -22,12 +22,25 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio_util::sync::CancellationToken;
 
+/// The problem of a job whose every run was interrupted.
+fn exhausted_problem(runs: u32, max_attempts: u32, kept: &str) -> JobProblem {
+    JobProblem::new(
+        "interrupted",
+        "Job interrupted too often",
+        500,
+        format!(
+            "the job's worker stopped during each of its {runs} runs; the limit is max_attempts = {max_attempts}; {kept}"
+        ),
+    )
+}
+
 /// Bounds and timings of the job system. Every field has a safe default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobsConfig {
     /// Most jobs waiting in `enqueued`; beyond it submission answers 429.
     pub max_queued: u64,
-    /// Most jobs running at once in this process.
+    /// Most jobs running at once in this process; no more are claimed
+    /// than `cpu_threads` can run ([`JobsConfig::claimed_at_once`]).
     pub max_concurrent: usize,
     /// Threads of the jobs' CPU pool (separate from the request path).
     pub cpu_threads: usize,
@@ -77,6 +90,16 @@ impl Default for JobsConfig {
 }
 
 impl JobsConfig {
+    /// Jobs a worker holds at once: `max_concurrent`, but never more than
+    /// the CPU pool has threads. A job claimed beyond them would show as
+    /// `processing` while it waited in the pool's queue, its deadline
+    /// running down before it started (a 4 s plan failed 45 s later,
+    /// behind a long optimization, on a 2-core default of one thread);
+    /// left `enqueued`, it is taken when a thread is free.
+    pub fn claimed_at_once(&self) -> usize {
+        self.max_concurrent.min(self.cpu_threads).max(1)
+    }
+
     fn check(&self) -> Result<(), JobError> {
         let bad = |field, value: String, message| {
             Err(JobError::Config {
@@ -156,6 +179,10 @@ enum Stop {
     LostLease,
     /// This process is shutting down: hand the job to the next worker.
     Shutdown,
+    /// Every attempt was interrupted (`max_attempts`): this last, short
+    /// run only collects the best result of the job's checkpoint, and the
+    /// job fails with it kept, as a deadline or a cancel keeps it.
+    Exhausted,
 }
 
 struct Inner {
@@ -508,14 +535,11 @@ impl JobSystem {
                 Claim::Claimed(job) => break *job,
                 Claim::Done => return Ok(()),
                 Claim::Exhausted { attempt } => {
-                    let p = JobProblem::new(
-                        "interrupted",
-                        "Job interrupted too often",
-                        500,
-                        format!(
-                            "the job's worker stopped during each of its {attempt} runs; the limit is max_attempts = {}",
-                            cfg.max_attempts
-                        ),
+                    // Even the collecting run was interrupted.
+                    let p = exhausted_problem(
+                        attempt.min(cfg.max_attempts),
+                        cfg.max_attempts,
+                        "no result could be collected",
                     );
                     self.inner
                         .db
@@ -556,7 +580,10 @@ impl JobSystem {
 
         // A cancel requested while no worker held the job (its worker died
         // first): the run only collects the best result from the checkpoint.
-        let cancel = Arc::new(AtomicBool::new(job.cancel_requested));
+        // Past its last attempt (the claim grants one more run for this):
+        // collect, do not continue.
+        let salvage = job.attempt > cfg.max_attempts;
+        let cancel = Arc::new(AtomicBool::new(job.cancel_requested || salvage));
         self.inner
             .local
             .lock()
@@ -605,6 +632,8 @@ impl JobSystem {
 
         let mut stop = if job.cancel_requested {
             Stop::Canceled
+        } else if salvage {
+            Stop::Exhausted
         } else {
             Stop::None
         };
@@ -713,6 +742,19 @@ impl JobSystem {
                     .await?;
                 tracing::info!(job = %id, handed, "shutdown: job handed over to the next worker");
                 return Ok(());
+            }
+            (Stop::Exhausted, out) => {
+                let out = out.ok();
+                let kept = if out.is_some() {
+                    "the best result of its last checkpoint is kept"
+                } else {
+                    "it had no result yet"
+                };
+                (
+                    JobStatus::Failed,
+                    out,
+                    Some(exhausted_problem(job.attempt - 1, cfg.max_attempts, kept)),
+                )
             }
             (Stop::None, Ok(out)) => (JobStatus::Succeeded, Some(out), None),
             (Stop::Canceled, out) => (JobStatus::Canceled, out.ok(), None),

@@ -84,7 +84,8 @@ pub enum MapError {
 /// An invalid fabric rectangle.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error(
-    "fabric_mm: {width_mm}x{height_mm} mm is not a valid size; each side must be finite, > 0 and <= {max} mm",
+    "fabric_mm: {width_mm}x{height_mm} mm is not a valid size; each side must be finite, >= {min} and <= {max} mm",
+    min = FabricSize::MIN_SIDE_MM,
     max = FabricSize::MAX_SIDE_MM
 )]
 pub struct FabricError {
@@ -113,10 +114,15 @@ impl FabricSize {
     /// Largest side accepted: larger than any embroidery hoop by far, small
     /// enough that geometry in f64 mm stays exact to well below a DST unit.
     pub const MAX_SIDE_MM: f64 = 10_000.0;
+    /// Smallest side accepted: one DST unit, the step of every machine
+    /// format. A smaller fabric holds no two distinct needle positions,
+    /// and sides like 1e-300 mm underflowed the density's area arithmetic
+    /// into "the map is white everywhere".
+    pub const MIN_SIDE_MM: f64 = 0.1;
 
     /// A checked fabric size.
     pub fn new(width_mm: f64, height_mm: f64) -> Result<Self, FabricError> {
-        let ok = |v: f64| v.is_finite() && v > 0.0 && v <= Self::MAX_SIDE_MM;
+        let ok = |v: f64| (Self::MIN_SIDE_MM..=Self::MAX_SIDE_MM).contains(&v);
         if ok(width_mm) && ok(height_mm) {
             Ok(FabricSize {
                 width_mm,
@@ -190,6 +196,38 @@ struct Rgba {
     width: u32,
     height: u32,
     px: Vec<[f32; 4]>,
+}
+
+/// Why the decoded pixels look like the other kind of map, if they do:
+/// a density map is grey, a direction map is coloured (n in red and
+/// green). Catches swapped uploads and arguments. A heuristic, so never an
+/// error by itself (a vivid photo is a valid density map): `simulate`
+/// refuses on it, planning reports it as a note. Transparent pixels are
+/// not counted; thresholds are in 8-bit steps of max − min channel.
+fn kind_note(img: &Rgba, want: MapKind) -> Option<String> {
+    let chroma = |p: &[f32; 4]| {
+        let hi = p[0].max(p[1]).max(p[2]);
+        let lo = p[0].min(p[1]).min(p[2]);
+        f64::from(hi - lo) * 255.0
+    };
+    let opaque: Vec<&[f32; 4]> = img.px.iter().filter(|p| p[3] >= 0.5).collect();
+    if opaque.is_empty() {
+        return None;
+    }
+    match want {
+        MapKind::Direction => opaque.iter().all(|p| chroma(p) <= 2.5).then(|| {
+            "this is a grey image, which is a density map; a direction map is RGB with n = 2·(r, g)/255 − 1".to_string()
+        }),
+        MapKind::Density => {
+            let coloured = opaque.iter().filter(|p| chroma(p) > 60.0).count();
+            (coloured * 2 > opaque.len()).then(|| {
+                format!(
+                    "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
+                    100 * coloured / opaque.len()
+                )
+            })
+        }
+    }
 }
 
 fn decode_png(bytes: &[u8], map: MapKind, limits: &DecodeLimits) -> Result<Rgba, MapError> {
@@ -313,8 +351,19 @@ impl DensityMap {
         fabric: FabricSize,
         limits: &DecodeLimits,
     ) -> Result<Self, MapError> {
+        Self::from_png_noted(bytes, fabric, limits).map(|(m, _)| m)
+    }
+
+    /// [`Self::from_png`], and a note when the image looks like a
+    /// direction map (mostly strongly coloured pixels).
+    pub fn from_png_noted(
+        bytes: &[u8],
+        fabric: FabricSize,
+        limits: &DecodeLimits,
+    ) -> Result<(Self, Option<String>), MapError> {
         fabric.validate()?;
         let img = decode_png(bytes, MapKind::Density, limits)?;
+        let note = kind_note(&img, MapKind::Density);
         let rho = img
             .px
             .iter()
@@ -325,12 +374,13 @@ impl DensityMap {
                 (1.0 - gray).clamp(0.0, 1.0)
             })
             .collect();
-        Ok(DensityMap {
+        let map = DensityMap {
             width: img.width,
             height: img.height,
             fabric,
             rho,
-        })
+        };
+        Ok((map, note))
     }
 
     /// A map from row-major ρ values (y down).
@@ -459,8 +509,19 @@ impl DirectionMap {
         fabric: FabricSize,
         limits: &DecodeLimits,
     ) -> Result<Self, MapError> {
+        Self::from_png_noted(bytes, fabric, limits).map(|(m, _)| m)
+    }
+
+    /// [`Self::from_png`], and a note when the image looks like a density
+    /// map (grey everywhere).
+    pub fn from_png_noted(
+        bytes: &[u8],
+        fabric: FabricSize,
+        limits: &DecodeLimits,
+    ) -> Result<(Self, Option<String>), MapError> {
         fabric.validate()?;
         let img = decode_png(bytes, MapKind::Direction, limits)?;
+        let note = kind_note(&img, MapKind::Direction);
         let mut double_angle = Vec::with_capacity(img.px.len());
         let mut omega = Vec::with_capacity(img.px.len());
         for [r, g, b, a] in &img.px {
@@ -474,13 +535,14 @@ impl DirectionMap {
             double_angle.push(d);
             omega.push(if a < 0.5 { 1.0 } else { b.clamp(0.0, 1.0) });
         }
-        Ok(DirectionMap {
+        let map = DirectionMap {
             width: img.width,
             height: img.height,
             fabric,
             double_angle,
             omega,
-        })
+        };
+        Ok((map, note))
     }
 
     /// A map from row-major axes (`None` = isotropic) and per-pixel ω.
@@ -645,6 +707,41 @@ mod tests {
             h,
             |i, j| image::Luma([f(i, j)]),
         )))
+    }
+
+    #[test]
+    fn a_map_of_the_other_kind_is_noted() {
+        let (f, lim) = (FabricSize::default(), DecodeLimits::default());
+        for ex in examples::EXAMPLES {
+            let png = examples::png(ex.name, 32).unwrap();
+            let (_, as_density) = DensityMap::from_png_noted(&png, f, &lim).unwrap();
+            let (_, as_direction) = DirectionMap::from_png_noted(&png, f, &lim).unwrap();
+            match ex.kind {
+                examples::ExampleKind::Density => {
+                    assert_eq!(as_density, None, "{}", ex.name);
+                    assert!(as_direction.unwrap().contains("density map"), "{}", ex.name);
+                }
+                examples::ExampleKind::Direction => {
+                    assert_eq!(as_direction, None, "{}", ex.name);
+                    assert!(as_density.unwrap().contains("direction map"), "{}", ex.name);
+                }
+            }
+        }
+        // A grey image with a few coloured marks is still a density map,
+        // and a fully transparent one says nothing either way.
+        let img = image::RgbaImage::from_fn(10, 10, |i, _| {
+            if i < 4 {
+                image::Rgba([255, 0, 0, 255])
+            } else {
+                image::Rgba([90, 90, 90, 255])
+            }
+        });
+        let png = encode_png(&image::DynamicImage::ImageRgba8(img));
+        assert_eq!(DensityMap::from_png_noted(&png, f, &lim).unwrap().1, None);
+        let clear = image::RgbaImage::from_pixel(4, 4, image::Rgba([0, 0, 0, 0]));
+        let png = encode_png(&image::DynamicImage::ImageRgba8(clear));
+        assert_eq!(DensityMap::from_png_noted(&png, f, &lim).unwrap().1, None);
+        assert_eq!(DirectionMap::from_png_noted(&png, f, &lim).unwrap().1, None);
     }
 
     #[test]

@@ -15,6 +15,12 @@ use robust::{Coord, orient2d};
 pub const MAX_SEGMENTS: usize = 100_000;
 /// Most polylines accepted.
 pub const MAX_POLYLINES: usize = 10_000;
+/// Most segment pairs the self-intersection check visits (≈ 0.1–0.3 s).
+/// Outlines, even of 100 000 short segments, need a few per segment; only
+/// long segments packed side by side (a zig-zag of 100 000 strokes across
+/// the fabric, 10 minutes before this bound) come near it, and those are
+/// refused instead of occupying a CPU slot past any deadline.
+pub const MAX_PAIR_VISITS: u64 = 20_000_000;
 /// Largest |coordinate| of a boundary point (mm): a kilometre, far past any
 /// hoop, and small enough that the crossing tests cannot overflow.
 pub const MAX_COORDINATE_MM: f64 = 1e6;
@@ -48,6 +54,13 @@ pub enum BoundaryError {
         count: usize,
         limit: usize,
     },
+    /// Long segments lie so close together that checking them against
+    /// each other would take minutes: use fewer, shorter segments (or
+    /// split a dense hatch into separate regions).
+    #[error(
+        "boundaries: the segments lie too densely to check for self-intersection (more than {limit} pairs of nearby segments); use fewer or shorter segments"
+    )]
+    TooDense { limit: u64 },
 }
 
 #[inline]
@@ -163,10 +176,12 @@ impl Boundaries {
         let mut b = Boundaries::index(segs);
         // Self-intersection: within each polyline, non-adjacent segments
         // must not touch; adjacent ones may only share their joint.
+        let mut visits = 0u64;
         for (s, &(k, j, count, closed)) in owner.iter().enumerate() {
             let (a, bb) = b.segs[s];
             let mut bad = None;
             b.candidates(a, bb, |t| {
+                visits += 1;
                 let (kt, jt, _, _) = owner[t];
                 if kt != k || jt <= j || bad.is_some() {
                     return;
@@ -194,6 +209,11 @@ impl Boundaries {
                     polyline: k,
                     a: j,
                     b: jt,
+                });
+            }
+            if visits > MAX_PAIR_VISITS {
+                return Err(BoundaryError::TooDense {
+                    limit: MAX_PAIR_VISITS,
                 });
             }
         }
@@ -346,6 +366,31 @@ mod tests {
         assert!(!b.blocks([1.5, 1.5], [2.5, 2.5]));
         assert!(!b.blocks([4.0, 4.0], [5.0, 0.0]));
         assert!(b.blocks([0.0, 0.0], [4.0, 4.0]));
+    }
+
+    #[test]
+    fn densely_packed_long_segments_are_refused_quickly_and_outlines_are_not() {
+        // 100 000 strokes across a 100 mm fabric, 0.001 mm apart: every
+        // segment is near every other in the grid; refused by the bound.
+        let zig: Vec<[f64; 2]> = (0..=100_000)
+            .map(|i| [i as f64 * 0.001, if i % 2 == 0 { 0.0 } else { 100.0 }])
+            .collect();
+        assert_eq!(
+            Boundaries::new(&[zig]).unwrap_err(),
+            BoundaryError::TooDense {
+                limit: MAX_PAIR_VISITS
+            }
+        );
+        // A circle of 100 000 short segments is an ordinary outline.
+        let circle: Vec<[f64; 2]> = (0..=100_000)
+            .map(|i| {
+                let t = std::f64::consts::TAU * (i % 100_000) as f64 / 100_000.0;
+                [50.0 + 40.0 * t.cos(), 50.0 + 40.0 * t.sin()]
+            })
+            .collect();
+        let b = Boundaries::new(&[circle]).unwrap();
+        assert!(b.blocks([50.0, 50.0], [99.0, 50.0]));
+        assert!(!b.blocks([50.0, 50.0], [60.0, 50.0]));
     }
 
     #[test]

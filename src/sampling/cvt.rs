@@ -183,6 +183,11 @@ pub fn lloyd(
         if cancel.load(Ordering::Relaxed) {
             return Err(SampleError::Cancelled);
         }
+        if iterations + 1 == params.max_iterations {
+            // One evaluation left: no room to retry an overshoot, so take
+            // the plain step, which never raises the energy.
+            omega = 1.0;
+        }
         let mut z_new = step(grid, &z, &ms, omega);
         let (mut ms_new, mut e_new) = tess(grid, &z_new)?;
         iterations += 1;
@@ -254,7 +259,8 @@ fn split(grid: &Grid, m: &Moments) -> Option<[[f64; 2]; 2]> {
 /// Capacity-constrained relaxation: weighted LBG until no cell changes,
 /// the count set to exactly `n`, then at most `polish` Lloyd steps (which
 /// smooth the last splits without drifting the allocation far).
-/// `max_iterations` bounds all phases together.
+/// `max_iterations` bounds all phases together (only a degenerate map
+/// whose rounds emptied every cell needs more, to reach `n` again).
 #[allow(clippy::too_many_arguments)]
 pub fn capacity_constrained(
     grid: &Grid,
@@ -271,7 +277,13 @@ pub fn capacity_constrained(
     let mut iterations = 0;
     // Band [C(1 − h/2), C(1 + h/2)]; it widens slowly so the rounds end.
     let mut hysteresis: f64 = 0.6;
-    let lbg_cap = params.max_iterations.saturating_sub(polish).max(1);
+    // The cap covers both phases; one too small for `polish` Lloyd steps
+    // after the rounds is shared half and half (0: the initial sample).
+    let lbg_cap = if params.max_iterations > polish {
+        params.max_iterations - polish
+    } else {
+        params.max_iterations.div_ceil(2)
+    };
     let mut stable = false;
     // For each site of `z` after a round: its cell's mass in that round
     // and, for a cell kept whole, its moments (a split's halves have none).
@@ -389,10 +401,7 @@ pub fn capacity_constrained(
         }
     }
     let rest = LloydParams {
-        max_iterations: params
-            .max_iterations
-            .saturating_sub(iterations)
-            .clamp(1, polish.max(1)),
+        max_iterations: params.max_iterations.saturating_sub(iterations).min(polish),
         ..*params
     };
     let mut r = lloyd(grid, z, &rest, progress, cancel)?;

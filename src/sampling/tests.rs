@@ -138,6 +138,36 @@ fn capacity_constraint_raises_the_exponent_on_a_ramp() {
 }
 
 #[test]
+fn the_iteration_cap_bounds_every_phase() {
+    // `max_iterations` caps the Voronoi evaluations of all phases
+    // together, down to 0 (the initial sample), with the count kept.
+    let map = example("circles", 64, FabricSize::default());
+    for capacity in [true, false] {
+        for cap in [0, 1, 2, 3, 7] {
+            let o = run(
+                &map,
+                &SampleConfig {
+                    capacity,
+                    max_iterations: cap,
+                    tolerance: 0.0,
+                    shift_tolerance: 0.0,
+                    ..cfg(SamplingMethod::Cvt, 500)
+                },
+            );
+            assert_eq!(o.points.len(), 500, "capacity {capacity}, cap {cap}");
+            assert!(
+                o.iterations <= cap,
+                "capacity {capacity}: {} iterations with a cap of {cap}",
+                o.iterations
+            );
+            if cap == 0 {
+                assert_eq!(o.iterations, 0);
+            }
+        }
+    }
+}
+
+#[test]
 fn lloyd_energy_never_increases() {
     let map = example("circles", 80, FabricSize::new(120.0, 80.0).unwrap());
     for over_relaxation in [1.0, 1.8] {

@@ -391,6 +391,22 @@ pub struct BodyResult {
     pub active_contacts: usize,
 }
 
+/// Which stopping test a converged solve met.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Convergence {
+    /// The scaled residual is at most `tol` (stepping: and the particles
+    /// are at rest).
+    Tolerance,
+    /// A full Newton step moved nothing by more than 64 ulp of the
+    /// largest coordinate (`NewtonConfig::tol`): the positions are as
+    /// resolved as f64 allows, and the residual left above `tol` is the
+    /// round-off of its own evaluation. Met on very stiff cloth, where
+    /// one ulp of position is a large force (k_b = 1e11 N/m leaves a
+    /// scaled residual near 1e-2), and on fine lattices.
+    Resolution,
+}
+
 /// A simulation's outcome (no clocks: the caller times it).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct SimResult {
@@ -403,6 +419,8 @@ pub struct SimResult {
     pub residual: f64,
     /// Final |∇Π|∞ (N, N·m).
     pub residual_abs: f64,
+    /// Which test ended the solve.
+    pub converged_on: Convergence,
     /// Scaled residual per iteration (every 1000 steps for stepping).
     pub residual_history: Vec<f64>,
     /// Newton iterations that fell back to the projected Hessian.
@@ -597,6 +615,7 @@ fn make_result(
         iterations: sol.iterations,
         residual: sol.residual,
         residual_abs: sol.residual_abs,
+        converged_on: sol.converged_on,
         residual_history: sol.history.clone(),
         projected_iterations: sol.projected,
         saddles_left: sol.saddles_left,

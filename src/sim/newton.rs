@@ -40,7 +40,7 @@ use faer::{Conj, Par, Side};
 
 use super::model::{HessianKind, Model, Pattern, State};
 use super::start;
-use super::{NewtonConfig, SimError, SolverKind};
+use super::{Convergence, NewtonConfig, SimError, SolverKind};
 
 /// Reusable per-thread buffers: the Hessian pattern, its symbolic
 /// factorisation and value arrays. Reusing one across solves of the same
@@ -235,6 +235,7 @@ pub struct Solution {
     pub residual: f64,
     /// |∇Π|∞ in newtons (N·m for rotations).
     pub residual_abs: f64,
+    pub converged_on: Convergence,
     pub energy: f64,
     /// Iterations that had to clamp the Hessian.
     pub projected: usize,
@@ -526,6 +527,12 @@ fn solve_to(
         history,
         residual,
         residual_abs: inf_norm(&g),
+        // The loop ends converged only on the tolerance or the floor.
+        converged_on: if residual <= cfg.tol {
+            Convergence::Tolerance
+        } else {
+            Convergence::Resolution
+        },
         energy: e,
         projected,
         saddles_left: escapes,

@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::model::Model;
 use super::newton::{Solution, residual_scale, scaled_residual};
-use super::{SimError, SolverKind, SteppingConfig};
+use super::{Convergence, SimError, SolverKind, SteppingConfig};
 
 /// A stable explicit step: `safety` × the smallest √(m/K) over DoFs, with K
 /// a Gershgorin bound of the stiffness seen by that DoF (springs and the
@@ -120,6 +120,7 @@ pub fn run(
         history,
         residual,
         residual_abs: g.iter().fold(0.0f64, |a, &x| a.max(x.abs())),
+        converged_on: Convergence::Tolerance,
         energy: e,
         projected: 0,
         saddles_left: 0,

@@ -458,12 +458,16 @@ fn a_tolerance_below_round_off_stops_at_the_positions_resolution() {
     for scenario in [Scenario::table(), Scenario::cube()] {
         let mut input = SimInput::new(scenario);
         let normal = simulate(&input).unwrap();
+        assert_eq!(normal.converged_on, Convergence::Tolerance);
+        assert!(normal.residual <= input.solver.newton.tol);
         input.solver.newton.tol = 1e-16;
         let tight = simulate(&input).unwrap_or_else(|e| panic!("{}: {e}", normal.scenario));
         assert!(
             tight.residual > 1e-16,
             "the floor was reached by the residual itself"
         );
+        // And the result says so: a residual above tol is never silent.
+        assert_eq!(tight.converged_on, Convergence::Resolution);
         let dx = normal
             .positions
             .iter()

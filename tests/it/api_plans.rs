@@ -253,7 +253,24 @@ async fn out_of_range_numbers_name_the_field_and_the_limit() {
         "params.fabric_mm",
     )
     .await;
-    assert!(p["limit"].as_str().unwrap().contains("10000 mm"), "{p}");
+    assert!(p["limit"].as_str().unwrap().contains("10000] mm"), "{p}");
+    assert!(
+        !p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("fabric_mm: fabric_mm"),
+        "{p}"
+    );
+    let p = invalid(
+        post_form(
+            &app,
+            small_form(json!({"fabric_mm": {"width_mm": 1e-300, "height_mm": 100}})),
+        )
+        .await,
+        "params.fabric_mm",
+    )
+    .await;
+    assert!(p["limit"].as_str().unwrap().contains("[0.1, 10000]"), "{p}");
     app.stop().await;
 }
 
@@ -823,6 +840,9 @@ async fn multipart_plan_serves_every_representation() {
     assert_eq!(v["params"]["points"], 600);
     assert_eq!(v["maps"]["density"]["width_px"], 128);
     assert_eq!(v["maps"]["direction"]["source"], "upload");
+    // Maps of their own kind carry no note.
+    assert!(v["maps"]["density"].get("note").is_none(), "{v}");
+    assert!(v["maps"]["direction"].get("note").is_none(), "{v}");
 
     // The library, given the same bytes and parameters, makes the same plan.
     let fabric = anistitch::FabricSize::default();
@@ -1275,5 +1295,37 @@ async fn plan_job_and_sync_plan_agree() {
     let p = problem(r, 422).await;
     // The path in the job's body: the value sits inside `params`.
     assert_eq!(p["field"], "params.radius_mm", "{p}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn swapped_maps_are_planned_with_a_note_on_each() {
+    // The direction map sent as density and the density map as direction:
+    // planned as given (a vivid photo is a valid density map), but the
+    // resource says which part looks like the other kind.
+    let app = spawn_app(|_| {}).await;
+    let form = Form::new()
+        .part("density", part(png("circles-tangent", 64), "image/png"))
+        .part("direction", part(png("circles", 64), "image/png"))
+        .part("params", params_part(&json!({"points": 300})));
+    let r = post_form(&app, form).await;
+    assert_eq!(r.status(), 201);
+    let v: Value = r.json().await.unwrap();
+    let dn = v["maps"]["density"]["note"].as_str().unwrap_or_default();
+    assert!(dn.contains("looks like a direction map"), "{v}");
+    let rn = v["maps"]["direction"]["note"].as_str().unwrap_or_default();
+    assert!(rn.contains("grey image"), "{v}");
+    // The stored resource says the same.
+    let id = v["id"].as_str().unwrap();
+    let again: Value = app
+        .client
+        .get(app.url(&format!("/v1/plans/{id}")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(again["maps"], v["maps"]);
     app.stop().await;
 }

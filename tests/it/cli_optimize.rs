@@ -185,6 +185,20 @@ fn bad_arguments_exit_2_naming_the_argument() {
         &base(&["--scenario", "table", "--population", "1"]),
         "--population",
     );
+    // L-BFGS has no population: refused, not silently ignored.
+    let e = cli_err(
+        dir.path(),
+        &base(&[
+            "--scenario",
+            "table",
+            "--method",
+            "adjoint",
+            "--population",
+            "8",
+        ]),
+        "--population",
+    );
+    assert!(e.contains("CMA-ES"), "{e}");
     cli_err(
         dir.path(),
         &base(&["--scenario", "table", "--method", "newton"]),
@@ -239,4 +253,49 @@ fn bad_arguments_exit_2_naming_the_argument() {
     );
     assert!(e.contains("finite objective"), "{e}");
     assert!(!dir.path().join("huge/result.json").exists());
+}
+
+#[test]
+fn ctrl_c_stops_the_run_and_writes_the_best_so_far() {
+    // SIGINT once the first checkpoint exists: the run stops at its next
+    // evaluation, writes result.json and the maps of its best design, says
+    // how to continue, and exits 130.
+    let dir = scratch();
+    let scen = small_table(dir.path());
+    let mut child = std::process::Command::new(bin())
+        .args([
+            "optimize",
+            "--scenario",
+            &scen,
+            "--generations",
+            "100000",
+            "--population",
+            "6",
+            "--out",
+            "run",
+        ])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let run = dir.path().join("run");
+    let t0 = std::time::Instant::now();
+    while !run.join("checkpoint.json").exists() {
+        assert!(t0.elapsed().as_secs() < 300, "no checkpoint after 300 s");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    // SAFETY: a plain kill(2) of our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("--resume"), "{stderr}");
+    let r = read_json(&run.join("result.json"));
+    assert_eq!(r["run"]["cancelled"], true, "{r}");
+    assert!(r["after"]["tilt_deg"].as_f64().unwrap().is_finite(), "{r}");
+    for f in ["density.png", "direction.png", "checkpoint.json"] {
+        assert!(run.join(f).exists(), "{f}");
+    }
 }

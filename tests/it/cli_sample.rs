@@ -183,6 +183,15 @@ fn bad_sample_input_exits_2_naming_the_argument() {
         "--fabric-mm",
     );
     refused(d, &with("ok.png", &["--fabric-mm", "wide"]), "--fabric-mm");
+    // Below one DST unit (0.1 mm) no fabric can be sewn: refused with the
+    // limit, not sampled into "white everywhere".
+    refused(
+        d,
+        &with("ok.png", &["--fabric-mm", "1e-300x100"]),
+        "--fabric-mm",
+    );
+    let e = cli_err(d, &with("ok.png", &["--fabric-mm", "0.05"]), "--fabric-mm");
+    assert!(e.contains(">= 0.1"), "{e}");
     refused(d, &with("ok.png", &["--method", "voronoi"]), "--method");
     refused(d, &with("ok.png", &["--iterations", "-1"]), "--iterations");
     refused(
@@ -205,4 +214,48 @@ fn bad_sample_input_exits_2_naming_the_argument() {
         ],
         "--out",
     );
+}
+
+#[test]
+fn points_of_the_smallest_fabric_stay_strictly_inside_and_distinct() {
+    // A 0.1 mm fabric (one DST unit) with 500 points: the CSV holds the
+    // sampled points exactly: none on the border, none merged (6 fixed
+    // decimals put some on x = 0.000000).
+    let dir = scratch();
+    for method in ["stratified", "cvt", "dither"] {
+        let out = format!("{method}.csv");
+        cli_ok(
+            dir.path(),
+            &[
+                "sample",
+                "--density",
+                "example:flat",
+                "--example-px",
+                "64",
+                "--method",
+                method,
+                "--points",
+                "500",
+                "--fabric-mm",
+                "0.1",
+                "--out",
+                &out,
+            ],
+        );
+        let pts = read_csv(&dir.path().join(&out));
+        assert!(!pts.is_empty(), "{method}");
+        for p in &pts {
+            assert!(
+                p[0] > 0.0 && p[0] < 0.1 && p[1] > 0.0 && p[1] < 0.1,
+                "{method}: {p:?} on or outside the border"
+            );
+        }
+        let mut keys: Vec<(u64, u64)> = pts
+            .iter()
+            .map(|p| (p[0].to_bits(), p[1].to_bits()))
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        assert_eq!(keys.len(), pts.len(), "{method}: coincident points");
+    }
 }

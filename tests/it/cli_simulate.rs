@@ -163,6 +163,24 @@ fn simulate_bad_input_exits_2() {
         &["simulate", "--scenario", "table", "--out", "nowhere/r.json"],
         "--out",
     );
+    // Two outputs naming one file, however spelt: refused before the
+    // solve, nothing written.
+    std::fs::create_dir(dir.path().join("sub")).unwrap();
+    let e = cli_err(
+        dir.path(),
+        &[
+            "simulate",
+            "--scenario",
+            "table",
+            "--out",
+            "same.json",
+            "--render",
+            "sub/../same.json",
+        ],
+        "--render",
+    );
+    assert!(e.contains("--out"), "{e}");
+    assert!(!dir.path().join("same.json").exists());
     // Maps of the wrong kind.
     cli_err(dir.path(), &with(&["--direction", "d.png"]), "--direction");
     cli_err(dir.path(), &with(&["--density", "n.png"]), "--density");

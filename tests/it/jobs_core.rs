@@ -287,6 +287,42 @@ fn takeover_after_kill(url: &str) {
 }
 
 #[test]
+fn a_job_interrupted_on_every_attempt_fails_keeping_its_best() {
+    // max_attempts = 2 and both runs killed mid-way: the next delivery
+    // does not run a third time, it collects the last checkpoint's best
+    // and fails the job with it kept (as a deadline or cancel keeps it).
+    let dir = scratch();
+    let url = sqlite_url(dir.path());
+    let cfg = JobsConfig {
+        max_attempts: 2,
+        ..fast_config()
+    };
+    let mut a = Node::start(&url, cfg.clone(), true);
+    let job = a.submit(10_000, 50);
+    a.wait(&job.id, T, |j| {
+        j.progress.as_ref().is_some_and(|p| p.generation >= 3)
+    });
+    a.kill();
+    let mut b = Node::start(&url, cfg.clone(), true);
+    b.wait(&job.id, T, |j| {
+        j.attempt >= 2 && j.progress.as_ref().is_some_and(|p| p.generation >= 6)
+    });
+    b.kill();
+    let c = Node::start(&url, cfg, true);
+    let done = c.wait_terminal(&job.id, Duration::from_secs(60));
+    assert_eq!(done.status, JobStatus::Failed, "{done:#?}");
+    let e = done.error.as_ref().unwrap();
+    assert_eq!(e.code, "interrupted", "{e:?}");
+    assert!(e.detail.contains("kept"), "{e:?}");
+    let s = state_of(&done);
+    assert!(
+        s.history.len() >= 6 && s.history.len() < 10_000,
+        "the best of the last checkpoint, not a third run: {s:?}"
+    );
+    assert_eq!(s.starts.len(), 3, "two runs and the collecting one: {s:?}");
+}
+
+#[test]
 fn sqlite_killed_node_job_resumes_from_checkpoint() {
     let dir = scratch();
     takeover_after_kill(&sqlite_url(dir.path()));
@@ -556,4 +592,35 @@ fn a_deadline_without_a_result_says_so() {
     let err = done.error.unwrap();
     assert_eq!(err.code, "deadline_exceeded");
     assert!(err.detail.contains("no result yet"), "{}", err.detail);
+}
+
+#[test]
+fn a_job_waiting_for_a_cpu_thread_stays_enqueued_and_keeps_its_deadline() {
+    // One CPU thread, two jobs allowed: the second is not claimed while
+    // the first holds the thread, so its 2 s deadline does not run down
+    // while it waits, and it succeeds once the thread is free.
+    let dir = scratch();
+    let node = Node::start(
+        &sqlite_url(dir.path()),
+        JobsConfig {
+            cpu_threads: 1,
+            max_concurrent: 2,
+            ..fast_config()
+        },
+        true,
+    );
+    let long = node.submit(10_000, 20);
+    node.wait(&long.id, T, |j| j.status == JobStatus::Processing);
+    let mut req = count_request(2, 10);
+    req.deadline_seconds = Some(2);
+    let short = node.submit_req(req).unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        let j = node.get(&short.id).unwrap();
+        assert_eq!(j.status, JobStatus::Enqueued, "{j:#?}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    node.block_on(node.sys.cancel(&long.id)).unwrap();
+    let done = node.wait_terminal(&short.id, T);
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
 }

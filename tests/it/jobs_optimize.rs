@@ -218,6 +218,10 @@ async fn bad_optimize_requests_are_problems() {
             "population",
         ),
         (
+            json!({"kind": "optimize", "scenario": "table", "method": "adjoint", "population": 8}),
+            "population",
+        ),
+        (
             json!({"kind": "optimize", "scenario": "table", "colour": 1}),
             "colour",
         ),
