@@ -1258,15 +1258,7 @@ async fn plan_job_and_sync_plan_agree() {
         .to_string();
     let t0 = Instant::now();
     loop {
-        let j: Value = app
-            .client
-            .get(app.url(&format!("/v1/jobs/{id}")))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let j = app.get_json(&format!("/v1/jobs/{id}")).await;
         match j["status"].as_str().unwrap() {
             "succeeded" => break,
             "failed" | "canceled" => panic!("{j}"),
@@ -1317,15 +1309,7 @@ async fn swapped_maps_are_planned_with_a_note_on_each() {
     assert!(rn.contains("grey image"), "{v}");
     // The stored resource says the same.
     let id = v["id"].as_str().unwrap();
-    let again: Value = app
-        .client
-        .get(app.url(&format!("/v1/plans/{id}")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let again = app.get_json(&format!("/v1/plans/{id}")).await;
     assert_eq!(again["maps"], v["maps"]);
     app.stop().await;
 }

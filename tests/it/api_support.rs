@@ -22,6 +22,18 @@ impl TestApp {
         format!("{}{path}", self.base)
     }
 
+    /// GET `path` and read the body as JSON (any status).
+    pub async fn get_json(&self, path: &str) -> serde_json::Value {
+        self.client
+            .get(self.url(path))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap()
+    }
+
     /// Stop the server gracefully and wait for it.
     pub async fn stop(mut self) {
         if let Some(tx) = self.stop.take() {
