@@ -223,9 +223,6 @@ fn directory_of(path: &Path) -> &Path {
     }
 }
 
-/// Check before the work that `path` can be written as [`write_output`]
-/// writes it (its directory takes a file), so that a long solve or plan
-/// does not end in "cannot write" — nor leave one output of two written.
 /// [`check_writable`] for each output a command will write, before the
 /// work, and that no two of them name the same file (`--render` equal to
 /// `--out` replaced result.json with the PNG). A device or pipe may be
@@ -253,10 +250,15 @@ pub fn check_outputs(outputs: &[(&str, Option<&Path>)]) -> CliResult {
     Ok(())
 }
 
-/// A path as the file it names: its directory resolved (links, `..`,
-/// `./`), so `a.json` and `./x/../a.json` compare equal before either
-/// exists.
+/// A path as the file it names: resolved (links, `..`, `./`), its
+/// directory alone when it does not exist yet, so `a.json` and
+/// `./x/../a.json` compare equal before either exists.
 fn file_identity(path: &Path) -> PathBuf {
+    // An existing file resolves whole (a link to another output is that
+    // output).
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return p;
+    }
     let dir = std::fs::canonicalize(directory_of(path))
         .unwrap_or_else(|_| directory_of(path).to_path_buf());
     match path.file_name() {
@@ -265,6 +267,9 @@ fn file_identity(path: &Path) -> PathBuf {
     }
 }
 
+/// Check before the work that `path` can be written as [`write_output`]
+/// writes it (its directory takes a file), so that a long solve or plan
+/// does not end in "cannot write" — nor leave one output of two written.
 pub fn check_writable(arg: &str, path: &Path) -> CliResult {
     if std::fs::metadata(path).is_ok_and(|m| m.is_dir()) {
         return Err(CliError::new(
