@@ -213,7 +213,6 @@ pub fn read_input(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
         .map_err(|e| CliError::new(arg, format!("cannot read {}: {e}", path.display())))
 }
 
-/// Write an output file, naming `arg` on failure.
 /// The directory an output file is written in (`.` for a bare name): where
 /// `write_output` puts its temporary file and `check_writable` its probe.
 fn directory_of(path: &Path) -> &Path {
@@ -289,6 +288,7 @@ pub fn check_writable(arg: &str, path: &Path) -> CliResult {
         .map_err(|e| CliError::new(arg, format!("cannot write {}: {e}", path.display())))
 }
 
+/// Write an output file, naming `arg` on failure.
 pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
     let fail =
         |e: std::io::Error| CliError::new(arg, format!("cannot write {}: {e}", path.display()));

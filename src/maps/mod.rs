@@ -210,23 +210,27 @@ fn kind_note(img: &Rgba, want: MapKind) -> Option<String> {
         let lo = p[0].min(p[1]).min(p[2]);
         f64::from(hi - lo) * 255.0
     };
-    let opaque: Vec<&[f32; 4]> = img.px.iter().filter(|p| p[3] >= 0.5).collect();
-    if opaque.is_empty() {
+    // One pass, no copy: this runs on every decoded map.
+    let (mut opaque, mut grey, mut coloured) = (0usize, 0usize, 0usize);
+    for p in img.px.iter().filter(|p| p[3] >= 0.5) {
+        let c = chroma(p);
+        opaque += 1;
+        grey += usize::from(c <= 2.5);
+        coloured += usize::from(c > 60.0);
+    }
+    if opaque == 0 {
         return None;
     }
     match want {
-        MapKind::Direction => opaque.iter().all(|p| chroma(p) <= 2.5).then(|| {
+        MapKind::Direction => (grey == opaque).then(|| {
             "this is a grey image, which is a density map; a direction map is RGB with n = 2·(r, g)/255 − 1".to_string()
         }),
-        MapKind::Density => {
-            let coloured = opaque.iter().filter(|p| chroma(p) > 60.0).count();
-            (coloured * 2 > opaque.len()).then(|| {
-                format!(
-                    "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
-                    100 * coloured / opaque.len()
-                )
-            })
-        }
+        MapKind::Density => (coloured * 2 > opaque).then(|| {
+            format!(
+                "{}% of the pixels are strongly coloured: this looks like a direction map; a density map is grey (dark = dense)",
+                100 * coloured / opaque
+            )
+        }),
     }
 }
 
