@@ -319,7 +319,16 @@ fn a_job_interrupted_on_every_attempt_fails_keeping_its_best() {
         s.history.len() >= 6 && s.history.len() < 10_000,
         "the best of the last checkpoint, not a third run: {s:?}"
     );
-    assert_eq!(s.starts.len(), 3, "two runs and the collecting one: {s:?}");
+    // The collecting run started at the end of the history and added
+    // nothing. (How many starts the checkpoint holds depends on which
+    // killed node's CPU thread wrote last: `Node::kill` ends the runtime,
+    // not the pool thread, so the count is not asserted.)
+    assert!(s.starts.len() >= 2, "{s:?}");
+    assert_eq!(
+        s.starts.last().copied(),
+        s.history.last().copied(),
+        "the collecting run ran on: {s:?}"
+    );
 }
 
 #[test]
