@@ -91,7 +91,21 @@ impl<'de> serde::Deserializer<'de> for Strict<'de> {
                 iter: m.iter(),
                 value: None,
             }),
-            Value::Array(a) => v.visit_seq(StrictSeq { iter: a.iter() }),
+            Value::Array(a) => {
+                let mut seq = StrictSeq { iter: a.iter() };
+                let out = v.visit_seq(&mut seq)?;
+                // A tuple or fixed array stops reading at its length; the
+                // rest of a longer array must not be dropped unseen
+                // (serde_json's own reader refuses it the same way).
+                if seq.iter.len() == 0 {
+                    Ok(out)
+                } else {
+                    Err(serde::de::Error::invalid_length(
+                        a.len(),
+                        &"fewer elements in array",
+                    ))
+                }
+            }
             other => other.deserialize_any(v),
         }
     }
@@ -399,6 +413,22 @@ mod tests {
             from_value::<std::collections::BTreeMap<String, u8>>(json!({"a": 1})).unwrap()["a"],
             1
         );
+    }
+
+    #[test]
+    fn tuples_and_arrays_refuse_extra_elements_with_their_path() {
+        use serde_json::json;
+        // serde_json's own reader refuses these; a lenient one would read
+        // (1, 2) and drop the rest unseen.
+        let e = from_value::<Outer>(json!({"pairs": [[1, 2], [1, 2, "junk", {}]]})).unwrap_err();
+        assert_eq!(e.path, "pairs[1]");
+        assert!(e.to_string().contains("fewer elements"), "{e}");
+        assert!(serde_json::from_value::<Vec<(f64, f64)>>(json!([[1, 2, 3]])).is_err());
+        let e = from_value::<[f64; 2]>(json!([0.5, 0.5, 9])).unwrap_err();
+        assert!(e.to_string().contains("invalid length 3"), "{e}");
+        // Exactly as long, and growable sequences of any length, still read.
+        assert_eq!(from_value::<[f64; 2]>(json!([0.5, 1])).unwrap(), [0.5, 1.0]);
+        assert_eq!(from_value::<Vec<u8>>(json!([1, 2, 3, 4])).unwrap().len(), 4);
     }
 
     #[test]

@@ -251,10 +251,13 @@ pub fn render(
             bytes: doc.reversed_map_png(dir),
         });
     }
-    let cfg = ExportConfig {
-        limits: doc.params.limits,
-        ..ExportConfig::default()
-    };
+    // As `anistitch plan --dst` and `anistitch export` write them.
+    let cfg = ExportConfig::for_fabric(
+        doc.fabric_mm.width_mm,
+        doc.fabric_mm.height_mm,
+        doc.params.limits,
+        &stitches_name(Format::Dst),
+    );
     // One conversion and one safety report for every format.
     let written = match export_many(&doc.needle_events, formats, &cfg) {
         Ok(per_format) => per_format,

@@ -41,6 +41,8 @@ pub const DEFAULT_SIZE: u32 = 256;
 /// Query of `GET /v1/examples/{name}.png`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
+// A misspelt `size` is refused, not served at the default size.
+#[serde(deny_unknown_fields)]
 pub struct SizeQuery {
     /// Side of the square PNG in pixels (default 256; at most the
     /// server's PNG side limit).

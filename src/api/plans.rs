@@ -323,7 +323,26 @@ struct Submission {
 
 /// A serde error as a problem naming the field path: broken JSON is 400,
 /// a value of the wrong type, out of range or unknown is 422.
-fn json_error(e: serde_path_to_error::Error<serde_json::Error>, prefix: &str) -> ApiError {
+fn json_error(
+    e: serde_path_to_error::Error<serde_json::Error>,
+    prefix: &str,
+    bytes: &[u8],
+) -> ApiError {
+    // serde's derive reports a key given twice at the object holding it
+    // (`params`), without the key; the jobs endpoint names the key itself
+    // and the rule, and so does this one.
+    if e.inner().to_string().starts_with("duplicate field")
+        && let Ok(Some(path)) = crate::fields::first_duplicate_key(bytes)
+    {
+        let field = crate::fields::join(prefix, &path);
+        let message = crate::fields::duplicate_key_message(&path);
+        return ApiError::invalid(
+            "duplicate_field",
+            field.clone(),
+            Some("each field at most once".into()),
+            format!("{field}: {message}"),
+        );
+    }
     field_error(crate::fields::FieldError::of(e), prefix)
 }
 
@@ -391,7 +410,7 @@ fn field_error(e: crate::fields::FieldError, prefix: &str) -> ApiError {
 fn parse_params(bytes: &[u8]) -> Result<PlanParams, ApiError> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let p: PlanParams =
-        serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, "params"))?;
+        serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, "params", bytes))?;
     de.end().map_err(|e| {
         ApiError::bad_request("malformed_json", Some("params"), format!("params: {e}"))
     })?;
@@ -575,7 +594,7 @@ async fn read_json(s: &AppState, req: Request) -> Result<Submission, ApiError> {
     }
     let mut de = serde_json::Deserializer::from_slice(&bytes);
     let body: PlanRequest =
-        serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, ""))?;
+        serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, "", &bytes))?;
     de.end()
         .map_err(|e| ApiError::bad_request("malformed_json", Some("body"), format!("body: {e}")))?;
     refuse_arrays_as_objects::<PlanRequest>(&bytes, "")?;

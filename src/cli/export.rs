@@ -99,20 +99,7 @@ impl MachineArgs {
 
 /// The output file's stem as a header-safe label: printable ASCII, ≤ 8.
 pub fn default_label(out: &Path) -> String {
-    let stem = out
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let label: String = stem
-        .chars()
-        .filter(|c| c.is_ascii_graphic() || *c == ' ')
-        .take(8)
-        .collect();
-    if label.trim().is_empty() {
-        "Untitled".to_string()
-    } else {
-        label
-    }
+    anistitch::export::label_of(&out.to_string_lossy())
 }
 
 /// The flag of a machine limit.

@@ -62,7 +62,12 @@ pub fn run(a: InspectArgs) -> CliResult {
     let bytes = read_input("FILE", &a.file)?;
     let design = dst::read(&bytes).map_err(|e| CliError::new("FILE", e))?;
     let machine = design.machine_events(a.trim_jumps);
-    let report = safety::report(&machine, &limits, a.trim_jumps);
+    let mut report = safety::report(&machine, &limits, a.trim_jumps);
+    // Size and hoop are the frame's travel, jumps and all (the events
+    // collapse a run of jump records to its end).
+    if let Some(travel) = design.travel_bounds() {
+        safety::include_travel(&mut report, travel, &limits);
+    }
     let counts = design.record_counts();
     let findings = design.header_findings();
     if let Some(png) = &a.render {

@@ -6,7 +6,7 @@
 //! naming it (exit status 2).
 
 use super::{CliError, CliResult, check_outputs, read_input, write_output};
-use anistitch::export::{ExportConfig, Format, Placement, export};
+use anistitch::export::{ExportConfig, Format, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
 use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
 use anistitch::planning::PlanningError;
@@ -287,16 +287,13 @@ pub fn run(a: PlanArgs) -> CliResult {
         write_output("--reversed-map", p, &doc.reversed_map_png(d))?;
     }
     if let Some(p) = &a.dst {
-        let cfg = ExportConfig {
-            limits: params.limits,
-            placement: Placement::CentreFabric {
-                width_mm: fabric.width_mm,
-                height_mm: fabric.height_mm,
-            },
-            // Labelled as `export` labels the same file.
-            label: super::export::default_label(p),
-            ..ExportConfig::default()
-        };
+        // Written as `export` and the service write the same plan.
+        let cfg = ExportConfig::for_fabric(
+            fabric.width_mm,
+            fabric.height_mm,
+            params.limits,
+            &p.to_string_lossy(),
+        );
         let out = export(&doc.needle_events, Format::Dst, &cfg)
             .map_err(|e| super::export::export_error(e, "--dst"))?;
         write_output("--dst", p, &out.bytes)?;

@@ -283,10 +283,12 @@ pub fn build(
     match plan(&d, Some(&n), &params, &AtomicBool::new(false)) {
         Ok(doc) => {
             result["plan"] = serde_json::to_value(&doc.stats).unwrap_or_default();
-            let export_cfg = ExportConfig {
-                limits: machine,
-                ..ExportConfig::default()
-            };
+            let export_cfg = ExportConfig::for_fabric(
+                fabric.width_mm,
+                fabric.height_mm,
+                machine,
+                "stitches.dst",
+            );
             match export(&doc.needle_events, Format::Dst, &export_cfg) {
                 Ok(e) => files.push(OutputFile {
                     name: "stitches.dst".into(),

@@ -514,6 +514,27 @@ pub struct RecordCounts {
 }
 
 impl DstDesign {
+    /// The bounding box (min x, min y, max x, max y, machine units, +y up)
+    /// of every position the frame is driven to, record by record: a run of
+    /// jump records collapses to one event in `machine_events`, so a frame
+    /// driven out and back (or on through a point nothing is sewn at) is
+    /// only seen here. `None` without records.
+    pub fn travel_bounds(&self) -> Option<[i32; 4]> {
+        let mut pos = (0i64, 0i64);
+        let mut b: Option<[i64; 4]> = None;
+        for r in &self.records {
+            pos = (pos.0 + r.dx as i64, pos.1 + r.dy as i64);
+            b = Some(match b {
+                None => [pos.0, pos.1, pos.0, pos.1],
+                Some([x0, y0, x1, y1]) => {
+                    [x0.min(pos.0), y0.min(pos.1), x1.max(pos.0), y1.max(pos.1)]
+                }
+            });
+        }
+        let c = |v: i64| v.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+        b.map(|[x0, y0, x1, y1]| [c(x0), c(y0), c(x1), c(y1)])
+    }
+
     /// Record counts by command.
     pub fn record_counts(&self) -> RecordCounts {
         let mut c = RecordCounts::default();
@@ -767,7 +788,8 @@ mod tests {
         }
     }
 
-    use crate::export::{ExportConfig, Format, Placement, export};
+    use crate::export::{ExportConfig, Format, Placement, export, safety};
+    use crate::needle::MachineLimits;
     use crate::needle::NeedleEvent;
 
     fn at_origin() -> ExportConfig {
@@ -1066,6 +1088,52 @@ mod tests {
         }
         assert_eq!(max_x, 499);
         assert_eq!(d.needle_events(3).last().unwrap().kind, NeedleKind::Trim);
+    }
+
+    #[test]
+    fn a_frame_driven_out_and_back_by_jumps_is_measured_and_leaves_the_hoop() {
+        // A 5 mm square, then 13 jump records of 115 units out to the right
+        // (149.5 mm) and 13 back, then two stitches: the frame travels
+        // 149.5 mm from the start though no event of its own is there (the
+        // jump run starts and ends at the same point).
+        let rec = |dx, dy, command| DstRecord { dx, dy, command };
+        let mut records = vec![
+            rec(50, 0, DstCommand::Stitch),
+            rec(0, 50, DstCommand::Stitch),
+            rec(-50, 0, DstCommand::Stitch),
+            rec(0, -50, DstCommand::Stitch),
+        ];
+        records.extend((0..13).map(|_| rec(115, 0, DstCommand::Jump)));
+        records.extend((0..13).map(|_| rec(-115, 0, DstCommand::Jump)));
+        records.push(rec(50, 0, DstCommand::Stitch));
+        records.push(rec(0, 50, DstCommand::Stitch));
+        let design = DstDesign {
+            header: DstHeader::default(),
+            records,
+            trailing_bytes: 0,
+        };
+        assert_eq!(design.travel_bounds(), Some([0, 0, 1495, 50]));
+        let limits = MachineLimits::default(); // a 100 × 100 mm hoop
+        let mut r = safety::report(&design.machine_events(3), &limits, 3);
+        // The events alone see the square.
+        assert_eq!(r.design_size_mm, (5.0, 5.0));
+        safety::include_travel(&mut r, design.travel_bounds().unwrap(), &limits);
+        assert_eq!(r.bounds_mm, [0.0, 0.0, 149.5, 5.0]);
+        assert_eq!(r.design_size_mm, (149.5, 5.0));
+        assert!(!r.fits_hoop);
+        let outside: Vec<_> = r
+            .violations
+            .iter()
+            .filter(|v| matches!(v, safety::Violation::OutsideHoop { .. }))
+            .collect();
+        assert_eq!(outside.len(), 1, "{:?}", r.violations);
+        // Travel inside the hoop changes nothing, and judging twice keeps
+        // one verdict.
+        let mut inside = safety::report(&design.machine_events(3), &limits, 3);
+        safety::include_travel(&mut inside, [0, 0, 50, 50], &limits);
+        safety::include_travel(&mut inside, [0, 0, 50, 50], &limits);
+        assert!(inside.fits_hoop);
+        assert_eq!(inside.design_size_mm, (5.0, 5.0));
     }
 
     #[test]

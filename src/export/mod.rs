@@ -153,6 +153,51 @@ impl Default for ExportConfig {
     }
 }
 
+impl ExportConfig {
+    /// The configuration every front end writes a plan's files with: the
+    /// fabric's centre on the hoop centre (the stitches keep their
+    /// registration with the maps), the plan's machine limits, and the
+    /// label a file of that name gets (its stem, printable ASCII, at most
+    /// 8 characters; "Untitled" when nothing is left). `anistitch plan
+    /// --dst`, `anistitch export`'s default, the service and the jobs
+    /// agree on it, so one plan gives the same bytes everywhere.
+    pub fn for_fabric(
+        width_mm: f64,
+        height_mm: f64,
+        limits: MachineLimits,
+        file_name: &str,
+    ) -> ExportConfig {
+        ExportConfig {
+            limits,
+            placement: Placement::CentreFabric {
+                width_mm,
+                height_mm,
+            },
+            label: label_of(file_name),
+            ..ExportConfig::default()
+        }
+    }
+}
+
+/// The label a machine file named `file_name` gets: its stem's printable
+/// ASCII characters, at most 8 (what PEC keeps), or "Untitled".
+pub fn label_of(file_name: &str) -> String {
+    let stem = std::path::Path::new(file_name)
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let label: String = stem
+        .chars()
+        .filter(|c| c.is_ascii_graphic() || *c == ' ')
+        .take(8)
+        .collect();
+    if label.trim().is_empty() {
+        "Untitled".to_string()
+    } else {
+        label
+    }
+}
+
 /// A written machine file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Exported {

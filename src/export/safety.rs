@@ -117,12 +117,49 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
             y_mm,
         });
     }
+    if !events.is_empty() {
+        judge_hoop(&mut r, limits);
+    }
+    r
+}
+
+/// Widen a report's bounds to `travel` (min x, min y, max x, max y,
+/// machine units: every position the frame is driven to, as
+/// `DstDesign::travel_bounds` reads them off a file) and judge the hoop on
+/// them: a frame driven out of the hoop between two events does not fit,
+/// whatever the events say.
+pub fn include_travel(r: &mut SafetyReport, travel: [i32; 4], limits: &MachineLimits) {
+    let u = UNITS_PER_MM;
+    let t = travel.map(|v| v as f64 / u);
+    let had_events = r.stitches + r.jumps + r.trims + r.color_changes > 0;
+    let [x0, y0, x1, y1] = if had_events {
+        let b = r.bounds_mm;
+        [
+            b[0].min(t[0]),
+            b[1].min(t[1]),
+            b[2].max(t[2]),
+            b[3].max(t[3]),
+        ]
+    } else {
+        t
+    };
+    r.bounds_mm = [x0, y0, x1, y1];
+    r.design_size_mm = (x1 - x0, y1 - y0);
+    judge_hoop(r, limits);
+}
+
+/// `fits_hoop` and the hoop violations of a report's bounds (replacing
+/// any earlier verdict).
+fn judge_hoop(r: &mut SafetyReport, limits: &MachineLimits) {
+    r.violations
+        .retain(|v| !matches!(v, Violation::OutsideHoop { .. }));
+    r.fits_hoop = true;
     let [bx0, by0, bx1, by1] = r.bounds_mm;
     let (hw, hh) = (0.5 * limits.hoop_width_mm, 0.5 * limits.hoop_height_mm);
     // A small tolerance: rounding to 0.1 mm must not push a design that was
     // planned edge to edge out of the hoop.
     let eps = 0.5 / UNITS_PER_MM;
-    if !events.is_empty() && (bx0 < -hw - eps || bx1 > hw + eps) {
+    if bx0 < -hw - eps || bx1 > hw + eps {
         r.fits_hoop = false;
         r.violations.push(Violation::OutsideHoop {
             field: "hoop_width_mm",
@@ -131,7 +168,7 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
             half_mm: hw,
         });
     }
-    if !events.is_empty() && (by0 < -hh - eps || by1 > hh + eps) {
+    if by0 < -hh - eps || by1 > hh + eps {
         r.fits_hoop = false;
         r.violations.push(Violation::OutsideHoop {
             field: "hoop_height_mm",
@@ -140,7 +177,6 @@ pub fn report(events: &[MachineEvent], limits: &MachineLimits, trim_jumps: usize
             half_mm: hh,
         });
     }
-    r
 }
 
 /// Counts, lengths, bounds and the length violations: everything but the

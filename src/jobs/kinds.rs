@@ -283,7 +283,18 @@ impl JobRunner for PlanJob {
             t0.elapsed().as_millis() as u64,
         ));
         Ok(RunOutput {
-            result: serde_json::json!({"stats": doc.stats, "dst_refused": dst}),
+            // The maps' kind notes, as the synchronous resource's
+            // `maps.*.note` (a swapped upload is planned as given).
+            result: serde_json::json!({
+                "stats": doc.stats,
+                "dst_refused": dst,
+                "maps": {
+                    "density": {"note": inputs.density_note},
+                    "direction": inputs.direction.as_ref().map(|_| {
+                        serde_json::json!({"note": inputs.direction_note})
+                    }),
+                },
+            }),
             artefacts,
         })
     }

@@ -105,6 +105,16 @@ async fn bad_example_requests_are_problems() {
         .unwrap();
     let p = problem(r, 400).await;
     assert_eq!(p["field"], "query");
+    // A misspelt parameter is refused, not served at the default size.
+    let r = app
+        .client
+        .get(app.url("/v1/examples/flat.png?sise=64"))
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 400).await;
+    assert_eq!(p["field"], "query");
+    assert!(p["detail"].as_str().unwrap().contains("sise"), "{p:#}");
     let r = app
         .client
         .get(app.url("/v1/examples/flat.png?size=0"))

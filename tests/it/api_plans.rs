@@ -182,6 +182,54 @@ async fn duplicate_part_is_422() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_key_given_twice_is_422_naming_the_key_and_the_rule() {
+    // As the jobs endpoint answers: the repeated key's own path, and the
+    // rule it broke, at any depth and in either body form.
+    let app = spawn_app(|_| {}).await;
+    for (raw, field) in [
+        (
+            r#"{"density_example":"flat","params":{"points":200,"points":300}}"#,
+            "params.points",
+        ),
+        (
+            r#"{"density_example":"flat","params":{"limits":{"max_stitch_mm":10,"max_stitch_mm":11}}}"#,
+            "params.limits.max_stitch_mm",
+        ),
+        (
+            r#"{"density_example":"flat","density_example":"circles"}"#,
+            "density_example",
+        ),
+    ] {
+        let r = app
+            .client
+            .post(app.url("/v1/plans"))
+            .header("content-type", "application/json")
+            .body(raw)
+            .send()
+            .await
+            .unwrap();
+        let p = invalid(r, field).await;
+        assert_eq!(p["limit"], "each field at most once", "{raw}: {p}");
+        assert!(
+            p["detail"].as_str().unwrap().contains("duplicate field"),
+            "{p}"
+        );
+    }
+    let form = Form::new()
+        .part("density", part(png("circles", 64), "image/png"))
+        .part(
+            "params",
+            Part::text(r#"{"points":200,"seed":1,"points":100}"#)
+                .mime_str("application/json")
+                .unwrap(),
+        );
+    let p = invalid(post_form(&app, form).await, "params.points").await;
+    assert_eq!(p["limit"], "each field at most once", "{p}");
+    still_up(&app).await;
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn nan_and_infinite_numbers_are_422_naming_the_field() {
     let app = spawn_app(|_| {}).await;
     // JSON has no NaN: a client sends a string, or an overflowing literal.
@@ -1287,6 +1335,82 @@ async fn plan_job_and_sync_plan_agree() {
     let p = problem(r, 422).await;
     // The path in the job's body: the value sits inside `params`.
     assert_eq!(p["field"], "params.radius_mm", "{p}");
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn machine_files_are_placed_as_the_cli_places_them() {
+    // README: the fabric's centre goes to the hoop centre. A design that
+    // fills only part of a non-square fabric tells that from centring the
+    // design; and `anistitch export` of the served plan.json must write the
+    // served bytes.
+    let app = spawn_app(|_| {}).await;
+    // 90 × 60 px over a 90 × 60 mm fabric: white, with a dark motif in the
+    // top-left (x 5..35, y 5..25 mm), far from the fabric's centre.
+    let motif = image::GrayImage::from_fn(90, 60, |x, y| {
+        image::Luma([if (5..35).contains(&x) && (5..25).contains(&y) {
+            40
+        } else {
+            255
+        }])
+    });
+    let mut png_bytes = Vec::new();
+    image::DynamicImage::ImageLuma8(motif)
+        .write_to(
+            &mut std::io::Cursor::new(&mut png_bytes),
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+    let form = Form::new()
+        .part("density", part(png_bytes, "image/png"))
+        .part(
+            "params",
+            params_part(&json!({"points": 400, "seed": 5,
+            "fabric_mm": {"width_mm": 90.0, "height_mm": 60.0}})),
+        );
+    let r = post_form(&app, form).await;
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
+    let v: Value = r.json().await.unwrap();
+    let get = |href: &str| {
+        let (c, url) = (app.client.clone(), app.url(href));
+        async move { c.get(url).send().await.unwrap().bytes().await.unwrap() }
+    };
+    let plan = get(v["links"]["plan_json"].as_str().unwrap()).await;
+    let dst = get(v["links"]["stitches_dst"].as_str().unwrap()).await;
+    let doc: PlanDocument = serde_json::from_slice(&plan).unwrap();
+    // Every stitch at (x − W/2, −(y − H/2)) in 0.1 mm, rounded.
+    let read = anistitch::export::dst::read(&dst).unwrap();
+    let sewn: Vec<(i32, i32)> = read
+        .machine_events(3)
+        .iter()
+        .filter(|e| e.kind == anistitch::NeedleKind::Stitch)
+        .map(|e| (e.x, e.y))
+        .collect();
+    let want: Vec<(i32, i32)> = doc
+        .needle_events
+        .iter()
+        .filter(|e| e.kind == anistitch::NeedleKind::Stitch)
+        .map(|e| {
+            (
+                ((e.x - 45.0) * 10.0).round() as i32,
+                (-(e.y - 30.0) * 10.0).round() as i32,
+            )
+        })
+        .collect();
+    assert!(want.len() > 100);
+    assert_eq!(sewn, want);
+    // The CLI writes the same file from the same plan.
+    let dir = crate::support::scratch();
+    std::fs::write(dir.path().join("plan.json"), &plan).unwrap();
+    crate::support::cli_ok(
+        dir.path(),
+        &["export", "plan.json", "--out", "stitches.dst"],
+    );
+    let from_cli = std::fs::read(dir.path().join("stitches.dst")).unwrap();
+    assert!(
+        from_cli == dst,
+        "the CLI's stitches.dst differs from the service's"
+    );
     app.stop().await;
 }
 

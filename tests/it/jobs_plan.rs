@@ -46,22 +46,27 @@ async fn get_json(app: &TestApp, path: &str) -> Value {
     r.json().await.unwrap()
 }
 
-/// The plan.json of a plan job that ran to success.
-async fn planned(app: &TestApp, res: reqwest::Response) -> Value {
+/// Wait for the job a submission answered to succeed; its id.
+async fn succeeded(app: &TestApp, res: reqwest::Response) -> String {
     assert_eq!(res.status(), 202, "{}", res.text().await.unwrap());
     let job: Value = res.json().await.unwrap();
-    let id = job["id"].as_str().unwrap();
+    let id = job["id"].as_str().unwrap().to_string();
     let t0 = Instant::now();
     loop {
         let j = get_json(app, &format!("/v1/jobs/{id}")).await;
         match j["status"].as_str().unwrap() {
-            "succeeded" => break,
+            "succeeded" => return id,
             "enqueued" | "processing" => {}
             _ => panic!("{j:#}"),
         }
         assert!(t0.elapsed() < Duration::from_secs(60), "{j:#}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// The plan.json of a plan job that ran to success.
+async fn planned(app: &TestApp, res: reqwest::Response) -> Value {
+    let id = succeeded(app, res).await;
     get_json(app, &format!("/v1/jobs/{id}/result/plan.json")).await
 }
 
@@ -292,5 +297,37 @@ async fn list_query_problems_name_the_parameter() {
         .await
         .unwrap();
     assert_eq!(ok.status(), 200);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn plan_job_result_notes_swapped_maps() {
+    // As `POST /v1/plans` does: uploads of the other kind are planned as
+    // given, and the result says which part looks like the other kind.
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let form = reqwest::multipart::Form::new()
+        .text(
+            "params",
+            json!({"kind": "plan", "params": {"points": 300, "seed": 3}}).to_string(),
+        )
+        .part(
+            "density",
+            png_part(examples::png("circles-tangent", 64).unwrap()),
+        )
+        .part("direction", png_part(examples::png("circles", 64).unwrap()));
+    let id = succeeded(&app, post_form(&app, form).await).await;
+    let r = get_json(&app, &format!("/v1/jobs/{id}/result")).await;
+    let maps = &r["summary"]["maps"];
+    let dn = maps["density"]["note"].as_str().unwrap_or_default();
+    assert!(dn.contains("looks like a direction map"), "{r:#}");
+    let rn = maps["direction"]["note"].as_str().unwrap_or_default();
+    assert!(rn.contains("grey image"), "{r:#}");
+    // Maps of the right kind carry no note, and no direction map no entry.
+    let plain = json!({"kind": "plan", "density_example": "gradient",
+        "params": {"points": 300, "seed": 3}});
+    let id = succeeded(&app, post(&app, plain).await).await;
+    let r = get_json(&app, &format!("/v1/jobs/{id}/result")).await;
+    assert!(r["summary"]["maps"]["density"]["note"].is_null(), "{r:#}");
+    assert!(r["summary"]["maps"]["direction"].is_null(), "{r:#}");
     app.stop().await;
 }
