@@ -144,7 +144,18 @@ pub fn parse_points_csv(text: &str) -> Result<Vec<[f64; 2]>, String> {
         if line.is_empty() {
             continue;
         }
-        let mut it = line.split(',').map(str::trim);
+        // A cell may be quoted (RFC 4180; spreadsheets and Python's
+        // QUOTE_ALL write `"10","12.5"`): numbers hold no comma or quote,
+        // so the quotes are simply dropped.
+        let cell = |c: &'_ str| -> String {
+            let c = c.trim();
+            c.strip_prefix('"')
+                .and_then(|t| t.strip_suffix('"'))
+                .map_or(c, str::trim)
+                .to_string()
+        };
+        let cells: Vec<String> = line.split(',').map(cell).collect();
+        let mut it = cells.iter().map(String::as_str);
         let (a, b) = (it.next().unwrap_or(""), it.next());
         let parsed = match (a.parse::<f64>(), b.map(str::parse::<f64>)) {
             (Ok(x), Some(Ok(y))) => Some([x, y]),
@@ -221,11 +232,18 @@ pub fn run(a: PlanArgs) -> CliResult {
         } else {
             read_input("--boundaries", path)?
         };
-        params.boundaries = serde_json::from_slice(&bytes).map_err(|e| {
-            CliError::new(
-                "--boundaries",
-                format!("not a JSON list of polylines of [x, y] mm points: {e}"),
-            )
+        let shape = "a JSON list of polylines, each a list of [x, y] mm points";
+        let v: serde_json::Value = serde_json::from_slice(&bytes)
+            .map_err(|e| CliError::new("--boundaries", format!("not JSON ({e}); {shape}")))?;
+        // Read strictly, so that the message names the element (`[0][1]`)
+        // as the service's `params.boundaries[0][1]` does.
+        params.boundaries = anistitch::fields::from_value(v).map_err(|e| {
+            let at = if e.path.is_empty() {
+                String::new()
+            } else {
+                format!(" at {}", e.path)
+            };
+            CliError::new("--boundaries", format!("{e}{at}; expected {shape}"))
         })?;
     }
     let limits = DecodeLimits::default();

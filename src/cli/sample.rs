@@ -40,9 +40,9 @@ pub struct SampleArgs {
     /// Fabric size in mm, WIDTHxHEIGHT (or one number for a square).
     #[arg(long, allow_hyphen_values = true, default_value = "100x100")]
     fabric_mm: String,
-    /// CVT: cap on iterations.
-    #[arg(long, allow_hyphen_values = true, default_value_t = SampleConfig::default().max_iterations.to_string())]
-    iterations: String,
+    /// CVT: cap on iterations [default: 200].
+    #[arg(long, allow_hyphen_values = true)]
+    iterations: Option<String>,
     /// CVT: plain Lloyd, without the capacity-constrained phase.
     #[arg(long)]
     no_capacity: bool,
@@ -71,10 +71,35 @@ fn number<T: std::str::FromStr>(arg: &str, value: &str) -> Result<T, CliError> {
 pub fn run(a: SampleArgs) -> CliResult {
     let points: usize = number("--points", &a.points)?;
     let seed: u64 = number("--seed", &a.seed)?;
-    let iterations: usize = number("--iterations", &a.iterations)?;
+    let iterations: usize = match &a.iterations {
+        Some(v) => number("--iterations", v)?,
+        None => SampleConfig::default().max_iterations,
+    };
     let supersampling: u32 = number("--supersampling", &a.supersampling)?;
     let example_px: u32 = number("--example-px", &a.example_px)?;
     let method: SamplingMethod = a.method.parse().map_err(|e| CliError::new("--method", e))?;
+    // An option the chosen method does not read is refused, not ignored
+    // (the run would silently be the one without it).
+    for (given, flag, used_by, wanted) in [
+        (
+            a.iterations.is_some(),
+            "--iterations",
+            "cvt",
+            SamplingMethod::Cvt,
+        ),
+        (a.no_capacity, "--no-capacity", "cvt", SamplingMethod::Cvt),
+        (a.raster, "--raster", "dither", SamplingMethod::Dither),
+    ] {
+        if given && method != wanted {
+            return Err(CliError::new(
+                flag,
+                format!(
+                    "only --method {used_by} uses it, and this run is --method {}",
+                    a.method.trim()
+                ),
+            ));
+        }
+    }
     let fabric: FabricSize = a
         .fabric_mm
         .parse()

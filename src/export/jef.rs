@@ -64,8 +64,8 @@ pub(crate) fn write(
     // a file that claims a hoop it does not fit.
     let Some(&(hoop, _, _)) = HOOPS.iter().find(|h| fits(h.1, h.2)) else {
         return Err(format!(
-            "the design reaches {:.1} mm across and {:.1} mm up or down from the hoop centre, \
-             beyond the largest JEF hoop (200 x 200 mm, ±100 mm); use DST, PES or EXP",
+            "the design reaches {:.1} mm left or right and {:.1} mm up or down of the hoop centre; \
+             the largest JEF hoop (200 x 200 mm) holds ±100 mm each way; use DST, PES or EXP",
             l.max(r) as f64 / 10.0,
             t.max(b) as f64 / 10.0
         ));

@@ -145,7 +145,6 @@ pub enum Claim {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LeaseState {
     pub cancel_requested: bool,
-    pub deadline_at_ms: i64,
 }
 
 /// Filters of `GET /v1/jobs`.
@@ -172,6 +171,8 @@ fn schema(blob: &str) -> String {
             finished_ms BIGINT,
             expires_ms BIGINT,
             deadline_seconds BIGINT NOT NULL,
+            -- unused: the deadline is a budget of run time (system::run_claimed);
+            -- kept so that databases of earlier builds keep their shape
             deadline_at_ms BIGINT,
             attempt BIGINT NOT NULL DEFAULT 0,
             cancel_requested BIGINT NOT NULL DEFAULT 0,
@@ -475,7 +476,6 @@ impl JobDb {
             "UPDATE anistitch_jobs SET status = 'processing', \
              attempt = attempt + CASE WHEN status = 'processing' AND lease_owner IS NULL THEN 0 ELSE 1 END, \
              lease_owner = $2, lease_until_ms = $3 + $4, started_ms = COALESCE(started_ms, $3), \
-             deadline_at_ms = COALESCE(deadline_at_ms, $3 + deadline_seconds * 1000), \
              revision = revision + 1 \
              WHERE id = $1 \
              AND (status = 'enqueued' OR (status = 'processing' AND lease_until_ms < $3)) \
@@ -598,8 +598,8 @@ impl JobDb {
                  progress = COALESCE($5, progress), \
                  revision = revision + CASE WHEN $5 IS NULL THEN 0 ELSE 1 END \
                  WHERE id = $1 AND lease_owner = $2 AND status = 'processing' \
-                 RETURNING cancel_requested, deadline_at_ms";
-        let row: Option<(i64, Option<i64>)> = match self {
+                 RETURNING cancel_requested";
+        let row: Option<(i64,)> = match self {
             JobDb::Sqlite(p) => {
                 sqlx::query_as(q)
                     .bind(id)
@@ -622,9 +622,8 @@ impl JobDb {
                     .await?
             }
         };
-        Ok(row.map(|(c, d)| LeaseState {
+        Ok(row.map(|(c,)| LeaseState {
             cancel_requested: c != 0,
-            deadline_at_ms: d.unwrap_or(i64::MAX),
         }))
     }
 

@@ -576,6 +576,13 @@ impl JobSystem {
         let input = db.input(&id).await?;
         let resume = db.latest_checkpoint(&id).await?;
         let base_elapsed = job.progress.as_ref().map_or(0, |p| p.elapsed_ms);
+        // The deadline is a budget of run time (`default_deadline`): what
+        // the earlier runs ran (their last stored progress) plus this run.
+        // Time with no live worker — its worker dead and the take-over not
+        // yet due, or every thread busy — is not the job's, so a job taken
+        // over late still gets the rest of its budget.
+        let run_started = Instant::now();
+        let budget_ms = job.deadline_seconds.saturating_mul(1000);
         tracing::info!(job = %id, attempt = job.attempt, resume = ?resume.as_ref().map(|c| c.generation), "job started");
 
         // A cancel requested while no worker held the job (its worker died
@@ -675,7 +682,9 @@ impl JobSystem {
                         stop = Stop::Canceled;
                         cancel.store(true, Ordering::Relaxed);
                     }
-                    if stop == Stop::None && now >= state.deadline_at_ms {
+                    let ran_ms =
+                        base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
+                    if stop == Stop::None && ran_ms >= budget_ms {
                         stop = Stop::Deadline;
                         cancel.store(true, Ordering::Relaxed);
                     }

@@ -76,7 +76,17 @@ fn points_csv_is_read_with_or_without_header() {
     }
     std::fs::write(dir.join("p.csv"), &csv).unwrap();
     std::fs::write(dir.join("q.csv"), csv.split_once('\n').unwrap().1).unwrap();
-    for f in ["p.csv", "q.csv"] {
+    // Every cell quoted (RFC 4180, as spreadsheets and Python's QUOTE_ALL
+    // write it), with CRLF line ends: the same points.
+    let quoted: String = csv
+        .lines()
+        .map(|l| {
+            let (a, b) = l.split_once(',').unwrap();
+            format!("\"{a}\",\"{b}\"\r\n")
+        })
+        .collect();
+    std::fs::write(dir.join("quoted.csv"), quoted).unwrap();
+    for f in ["p.csv", "q.csv", "quoted.csv"] {
         cli_ok(
             dir,
             &[
@@ -238,6 +248,13 @@ fn bad_input_names_the_argument() {
         &with(&["--planner", "tree", "--boundaries", "nan.json"]),
         "--boundaries",
     );
+    // A point of three numbers is named by its place and the rule.
+    let e = cli_err(
+        dir,
+        &with(&["--planner", "tree", "--boundaries", "[[[1,1],[2,2,3]]]"]),
+        "--boundaries",
+    );
+    assert!(e.contains("[0][1]") && e.contains("[x, y]"), "{e}");
     std::fs::write(dir.join("text.csv"), "x_mm,y_mm\n1,2\nfoo,bar\n").unwrap();
     let csv = |f: &'static str| {
         vec![

@@ -27,28 +27,28 @@ fn sample_writes_points_preview_and_summary() {
     );
     for method in ["dither", "stratified", "cvt"] {
         let out = format!("{method}.csv");
-        let stdout = cli_ok(
-            dir.path(),
-            &[
-                "sample",
-                "--density",
-                "g.png",
-                "--method",
-                method,
-                "--points",
-                "1500",
-                "--seed",
-                "3",
-                "--out",
-                &out,
-                "--preview",
-                "p.png",
-                "--fabric-mm",
-                "120x80",
-                "--iterations",
-                "30",
-            ],
-        );
+        let mut args = vec![
+            "sample",
+            "--density",
+            "g.png",
+            "--method",
+            method,
+            "--points",
+            "1500",
+            "--seed",
+            "3",
+            "--out",
+            &out,
+            "--preview",
+            "p.png",
+            "--fabric-mm",
+            "120x80",
+        ];
+        // Only the CVT iterates (the others refuse the option).
+        if method == "cvt" {
+            args.extend(["--iterations", "30"]);
+        }
+        let stdout = cli_ok(dir.path(), &args);
         let pts = read_csv(&dir.path().join(&out));
         assert!(
             (pts.len() as f64 - 1500.0).abs() <= 15.0,
@@ -194,6 +194,23 @@ fn bad_sample_input_exits_2_naming_the_argument() {
     assert!(e.contains(">= 0.1"), "{e}");
     refused(d, &with("ok.png", &["--method", "voronoi"]), "--method");
     refused(d, &with("ok.png", &["--iterations", "-1"]), "--iterations");
+    // An option of another method is refused, not silently ignored.
+    for (method, flag) in [
+        ("dither", "--iterations"),
+        ("stratified", "--no-capacity"),
+        ("dither", "--no-capacity"),
+        ("cvt", "--raster"),
+        ("stratified", "--raster"),
+    ] {
+        let mut extra = vec!["--method", method, flag];
+        if flag == "--iterations" {
+            extra.push("5");
+        }
+        let args = with("ok.png", &extra);
+        refused(d, &args, flag);
+        let e = cli_err(d, &args, flag);
+        assert!(e.contains("only --method"), "{e}");
+    }
     refused(
         d,
         &with("ok.png", &["--supersampling", "99"]),

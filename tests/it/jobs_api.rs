@@ -28,7 +28,7 @@ impl App {
             jobs,
             ..ServiceConfig::default()
         };
-        let state = AppState::with_job_runners(cfg, vec![Arc::new(CountRunner)])
+        let state = AppState::with_job_runners(cfg, vec![Arc::new(CountRunner::default())])
             .await
             .expect("state");
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

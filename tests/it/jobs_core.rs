@@ -287,6 +287,43 @@ fn takeover_after_kill(url: &str) {
 }
 
 #[test]
+fn a_job_taken_over_late_keeps_the_rest_of_its_run_time_budget() {
+    // 40 generations of 100 ms (4 s of work) with a 6 s deadline: the first
+    // node dies after about 1 s of work, and nobody takes the job over for
+    // 6 s more. The deadline is a budget of run time, so the take-over
+    // still has about 5 s for the 3 s left, and the job succeeds (with a
+    // wall-clock deadline from the first start it failed at once).
+    let dir = scratch();
+    let url = sqlite_url(dir.path());
+    let mut a = Node::start(&url, fast_config(), true);
+    let mut req = count_request(40, 100);
+    req.deadline_seconds = Some(6);
+    let job = a.submit_req(req).unwrap();
+    a.wait(&job.id, T, |j| {
+        j.progress.as_ref().is_some_and(|p| p.generation >= 10)
+    });
+    a.kill();
+    std::thread::sleep(Duration::from_secs(6));
+    let b = Node::start(&url, fast_config(), true);
+    let done = b.wait_terminal(&job.id, Duration::from_secs(60));
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+    assert_eq!(done.attempt, 2, "{done:#?}");
+    let s = state_of(&done);
+    assert_eq!(s.history.last().copied(), Some(40), "{s:?}");
+    // The stored run time is the work's, not the wall clock's 10+ s.
+    let ran = done.progress.as_ref().unwrap().elapsed_ms;
+    assert!((3_000..6_000).contains(&ran), "elapsed_ms {ran}");
+}
+
+/// The generation of a job's stored progress, read by a node that runs
+/// no workers.
+fn a_progress(url: &str, cfg: &JobsConfig, id: &str) -> u64 {
+    let reader = Node::start(url, cfg.clone(), false);
+    let j = reader.get(id).unwrap();
+    j.progress.map_or(0, |p| p.generation)
+}
+
+#[test]
 fn a_job_interrupted_on_every_attempt_fails_keeping_its_best() {
     // max_attempts = 2 and both runs killed mid-way: the next delivery
     // does not run a third time, it collects the last checkpoint's best
@@ -303,9 +340,16 @@ fn a_job_interrupted_on_every_attempt_fails_keeping_its_best() {
         j.progress.as_ref().is_some_and(|p| p.generation >= 3)
     });
     a.kill();
+    // The stored progress lags the checkpoints by up to one progress
+    // interval (200 ms, 4 generations): B must have run past both before
+    // it is killed, or it would not have a start of its own.
+    let a_gen = a_progress(&url, &cfg, &job.id);
     let mut b = Node::start(&url, cfg.clone(), true);
     b.wait(&job.id, T, |j| {
-        j.attempt >= 2 && j.progress.as_ref().is_some_and(|p| p.generation >= 6)
+        j.attempt >= 2
+            && j.progress
+                .as_ref()
+                .is_some_and(|p| p.generation >= a_gen + 8)
     });
     b.kill();
     let c = Node::start(&url, cfg, true);
@@ -319,11 +363,9 @@ fn a_job_interrupted_on_every_attempt_fails_keeping_its_best() {
         s.history.len() >= 6 && s.history.len() < 10_000,
         "the best of the last checkpoint, not a third run: {s:?}"
     );
-    // The collecting run started at the end of the history and added
-    // nothing. (How many starts the checkpoint holds depends on which
-    // killed node's CPU thread wrote last: `Node::kill` ends the runtime,
-    // not the pool thread, so the count is not asserted.)
-    assert!(s.starts.len() >= 2, "{s:?}");
+    // Two runs and the collecting one, which started at the end of the
+    // history and added nothing.
+    assert_eq!(s.starts.len(), 3, "{s:?}");
     assert_eq!(
         s.starts.last().copied(),
         s.history.last().copied(),

@@ -31,7 +31,14 @@ pub struct CountState {
 }
 
 /// Counts generations, sleeping between them, checkpointing each one.
-pub struct CountRunner;
+/// `dead`, once raised (`Node::kill`), stops it without another write:
+/// a killed process computes nothing more, while a runtime shut down
+/// leaves the CPU pool's thread running (and sqlx's SQLite worker threads
+/// would still store its checkpoints).
+#[derive(Default)]
+pub struct CountRunner {
+    pub dead: Arc<std::sync::atomic::AtomicBool>,
+}
 
 impl JobRunner for CountRunner {
     fn kind(&self) -> JobKind {
@@ -71,6 +78,9 @@ impl JobRunner for CountRunner {
                 break;
             }
             std::thread::sleep(Duration::from_millis(p.ms_per_generation));
+            if self.dead.load(Ordering::Relaxed) {
+                return Err(RunFailure::Stopped);
+            }
             state.history.push(g + 1);
             (ctx.progress)(Progress::new(
                 g + 1,
@@ -197,24 +207,28 @@ pub struct Node {
     pub sys: JobSystem,
     /// The workers and sweeper, when started.
     workers: Option<tokio::task::JoinHandle<()>>,
+    /// The counting runner's `dead` flag.
+    dead: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Node {
     pub fn start(url: &str, config: JobsConfig, run_workers: bool) -> Node {
         let rt = rt();
-        let (sys, workers) = rt.block_on(async {
+        let sys = rt.block_on(async {
             let db = JobDb::connect(url).await.expect("connect");
             db.migrate().await.expect("migrate");
-            let runners: Vec<Arc<dyn JobRunner>> =
-                vec![Arc::new(CountRunner), Arc::new(StallRunner)];
+            let count = CountRunner::default();
+            let dead = count.dead.clone();
+            let runners: Vec<Arc<dyn JobRunner>> = vec![Arc::new(count), Arc::new(StallRunner)];
             let sys = JobSystem::new(db, config, runners).expect("system");
             let workers = run_workers.then(|| sys.start());
-            (sys, workers)
+            (sys, workers, dead)
         });
         Node {
             rt: Some(rt),
-            sys,
-            workers,
+            sys: sys.0,
+            workers: sys.1,
+            dead: sys.2,
         }
     }
 
@@ -277,6 +291,7 @@ impl Node {
     /// End this node at once: its tasks (workers, heartbeats, lease
     /// renewals) stop without any clean-up.
     pub fn kill(&mut self) {
+        self.dead.store(true, Ordering::Relaxed);
         if let Some(rt) = self.rt.take() {
             rt.shutdown_background();
         }
