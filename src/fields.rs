@@ -97,12 +97,14 @@ impl<'de> serde::Deserializer<'de> for Strict<'de> {
                 // A tuple or fixed array stops reading at its length; the
                 // rest of a longer array must not be dropped unseen
                 // (serde_json's own reader refuses it the same way).
-                if seq.iter.len() == 0 {
+                let used = a.len() - seq.iter.len();
+                if used == a.len() {
                     Ok(out)
                 } else {
+                    let expected = format!("an array of length {used}");
                     Err(serde::de::Error::invalid_length(
                         a.len(),
-                        &"fewer elements in array",
+                        &expected.as_str(),
                     ))
                 }
             }
@@ -235,6 +237,16 @@ impl<'de> serde::de::SeqAccess<'de> for StrictSeq<'de> {
     fn size_hint(&self) -> Option<usize> {
         Some(self.iter.len())
     }
+}
+
+/// What a serde error says was expected (`invalid type: string "x",
+/// expected u32` → `u32`; `invalid length 3, expected an array of length
+/// 2` → `an array of length 2`), as the `limit` of a problem: the rule the
+/// value broke. None for errors that name no expectation.
+pub fn expected_in(message: &str) -> Option<String> {
+    let (_, rest) = message.split_once(", expected ")?;
+    let rest = rest.split(" at line ").next().unwrap_or(rest).trim();
+    (!rest.is_empty()).then(|| rest.to_string())
 }
 
 /// A number as an error message shows it: as Rust's `Display` when it is
@@ -422,13 +434,34 @@ mod tests {
         // (1, 2) and drop the rest unseen.
         let e = from_value::<Outer>(json!({"pairs": [[1, 2], [1, 2, "junk", {}]]})).unwrap_err();
         assert_eq!(e.path, "pairs[1]");
-        assert!(e.to_string().contains("fewer elements"), "{e}");
+        assert!(e.to_string().contains("invalid length 4"), "{e}");
+        assert_eq!(
+            expected_in(&e.to_string()).as_deref(),
+            Some("an array of length 2")
+        );
         assert!(serde_json::from_value::<Vec<(f64, f64)>>(json!([[1, 2, 3]])).is_err());
         let e = from_value::<[f64; 2]>(json!([0.5, 0.5, 9])).unwrap_err();
         assert!(e.to_string().contains("invalid length 3"), "{e}");
         // Exactly as long, and growable sequences of any length, still read.
         assert_eq!(from_value::<[f64; 2]>(json!([0.5, 1])).unwrap(), [0.5, 1.0]);
         assert_eq!(from_value::<Vec<u8>>(json!([1, 2, 3, 4])).unwrap().len(), 4);
+    }
+
+    #[test]
+    fn the_expectation_of_a_serde_error_is_its_limit() {
+        let e = serde_json::from_str::<u32>("\"x\"")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(expected_in(&e).as_deref(), Some("u32"), "{e}");
+        let e = serde_json::from_str::<[u8; 2]>("[1]")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            expected_in(&e).as_deref(),
+            Some("an array of length 2"),
+            "{e}"
+        );
+        assert_eq!(expected_in("points: 0 is outside 1..=10"), None);
     }
 
     #[test]

@@ -427,9 +427,19 @@ fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiErro
 }
 
 fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, JobsApiError> {
-    let Some(v) = headers.get("idempotency-key") else {
+    let mut all = headers.get_all("idempotency-key").iter();
+    let Some(v) = all.next() else {
         return Ok(None);
     };
+    // One key per request: with two, which one a retry matches is a guess.
+    if all.next().is_some() {
+        return Err(ApiError::bad_request(
+            "bad_idempotency_key",
+            Some("Idempotency-Key"),
+            "Idempotency-Key given more than once; send one key per request",
+        )
+        .into());
+    }
     let s = v.to_str().map_err(|_| {
         ApiError::bad_request(
             "bad_idempotency_key",
@@ -444,9 +454,10 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, JobsApiError> 
         .and_then(|r| r.strip_suffix('"'))
         .unwrap_or(s);
     if s.is_empty() || s.len() > 255 {
-        return Err(ApiError::bad_request(
+        return Err(ApiError::invalid(
             "bad_idempotency_key",
-            Some("Idempotency-Key"),
+            "Idempotency-Key",
+            Some("1..=255 characters".into()),
             format!(
                 "Idempotency-Key must be 1 to 255 characters, got {}",
                 s.len()

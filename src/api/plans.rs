@@ -401,7 +401,11 @@ fn field_error(e: crate::fields::FieldError, prefix: &str) -> ApiError {
                 "invalid_parameter"
             },
             shown,
-            out_of_range.then(|| "a finite IEEE-754 double".to_string()),
+            if out_of_range {
+                Some("a finite IEEE-754 double".to_string())
+            } else {
+                crate::fields::expected_in(&msg)
+            },
             format!("{shown}: {msg}"),
         ),
     }

@@ -90,29 +90,38 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
-/// Set by the first Ctrl-C once [`catch_interrupt`] is installed.
+/// Set by the first SIGINT or SIGTERM once [`catch_interrupt`] is
+/// installed.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+/// That signal's number (the exit status is 128 + it, as the shell's).
+static SIGNAL: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
 
-/// SIGINT as a request to stop, for commands that can stop cleanly
+/// SIGINT (Ctrl-C) and SIGTERM (`kill`, `timeout`, `docker stop`,
+/// systemd) as a request to stop, for commands that can stop cleanly
 /// (`optimize`): the work polls the returned flag, stops at its next
-/// evaluation and the command writes what it found (exit 130). A second
-/// Ctrl-C ends the process at once, as an uncaught one would.
+/// evaluation and the command writes what it found (exit 128 + the
+/// signal: 130, 143). A second signal ends the process at once, as an
+/// uncaught one would.
 pub fn catch_interrupt() -> &'static AtomicBool {
     #[cfg(unix)]
     {
-        extern "C" fn on_sigint(_: libc::c_int) {
-            // Only async-signal-safe operations: an atomic swap, _exit.
+        extern "C" fn on_signal(sig: libc::c_int) {
+            // Only async-signal-safe operations: atomics, _exit. The
+            // number first, so whoever sees the flag sees it too.
+            let _ = SIGNAL.compare_exchange(0, sig, Ordering::SeqCst, Ordering::SeqCst);
             if INTERRUPTED.swap(true, Ordering::SeqCst) {
                 // SAFETY: _exit is async-signal-safe and ends the process.
-                unsafe { libc::_exit(130) };
+                unsafe { libc::_exit(128 + sig) };
             }
         }
-        // SAFETY: the handler only touches an atomic and calls _exit.
-        unsafe {
-            libc::signal(
-                libc::SIGINT,
-                on_sigint as extern "C" fn(libc::c_int) as libc::sighandler_t,
-            );
+        for sig in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: the handler only touches atomics and calls _exit.
+            unsafe {
+                libc::signal(
+                    sig,
+                    on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
+                );
+            }
         }
     }
     &INTERRUPTED
@@ -148,8 +157,11 @@ pub fn run() -> ExitCode {
         Command::Optimize(args) => optimize::run(args),
     };
     match result {
-        // Stopped by Ctrl-C, with its partial result written.
-        Ok(()) if INTERRUPTED.load(Ordering::SeqCst) => ExitCode::from(130),
+        // Stopped by a signal, with its partial result written.
+        Ok(()) if INTERRUPTED.load(Ordering::SeqCst) => {
+            let sig = SIGNAL.load(Ordering::SeqCst);
+            ExitCode::from(u8::try_from(128 + sig).unwrap_or(130))
+        }
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}: {}", e.arg, e.message.replace('\n', " "));

@@ -59,12 +59,37 @@ pub const MAX_DESIGN_LATTICE: usize = 100;
 pub struct ObjectiveError {
     pub field: String,
     pub message: String,
+    /// The rule the value broke (`1..=16`, `>= 0, finite`), when one
+    /// range says it: the service's problem carries it as `limit`.
+    pub limit: Option<String>,
 }
 
 fn err(field: impl Into<String>, message: impl std::fmt::Display) -> ObjectiveError {
     let field = field.into();
     let message = crate::fields::say_once(&[&field], message);
-    ObjectiveError { field, message }
+    // "… is outside 2..=100": the range is the limit; a type error's is
+    // what serde expected.
+    let limit = message
+        .split_once(" is outside ")
+        .map(|(_, rest)| rest.split([';', ' ']).next().unwrap_or(rest).to_string())
+        .filter(|r| !r.is_empty())
+        .or_else(|| crate::fields::expected_in(&message));
+    ObjectiveError {
+        field,
+        message,
+        limit,
+    }
+}
+
+fn err_limit(
+    field: impl Into<String>,
+    limit: &str,
+    message: impl std::fmt::Display,
+) -> ObjectiveError {
+    ObjectiveError {
+        limit: Some(limit.to_string()),
+        ..err(field, message)
+    }
 }
 
 /// A simulator spec's error under `prefix` (`cloth`, `scenario`): an invalid
@@ -75,8 +100,9 @@ fn sim_err(prefix: &str, e: sim::SimError) -> ObjectiveError {
             field,
             value,
             expected,
-        } => err(
+        } => err_limit(
             format!("{prefix}.{field}"),
+            &expected,
             format!("{value} is not valid; expected {expected}"),
         ),
         other => err(prefix, other),
@@ -543,22 +569,25 @@ impl DesignScenario {
         for (i, t) in self.terms.iter().enumerate() {
             let w = t.weight();
             if !(w.is_finite() && w >= 0.0) {
-                return Err(err(
+                return Err(err_limit(
                     format!("terms[{i}].weight"),
+                    ">= 0, finite",
                     format!("{w} must be finite and >= 0"),
                 ));
             }
             match t {
                 Term::MaxSag { limit_m, .. } if !(limit_m.is_finite() && *limit_m >= 0.0) => {
-                    return Err(err(
+                    return Err(err_limit(
                         format!("terms[{i}].limit_m"),
+                        ">= 0, finite",
                         format!("{limit_m} must be finite and >= 0"),
                     ));
                 }
                 Term::TargetPositions { points, .. } => {
                     if points.is_empty() || points.len() > 10_000 {
-                        return Err(err(
+                        return Err(err_limit(
                             format!("terms[{i}].points"),
+                            "1..=10000 points",
                             format!("{} points; give 1..=10000", points.len()),
                         ));
                     }
@@ -567,8 +596,9 @@ impl DesignScenario {
                         match (&p.cloth, &p.body) {
                             (Some([a, b]), None) => {
                                 if *a >= self.lattice || *b >= self.lattice {
-                                    return Err(err(
+                                    return Err(err_limit(
                                         format!("{f}.cloth"),
+                                        &format!("indices below {}", self.lattice),
                                         format!(
                                             "({a}, {b}) is outside the lattice (indices below {})",
                                             self.lattice
@@ -578,8 +608,9 @@ impl DesignScenario {
                             }
                             (None, Some(q)) => {
                                 if q.iter().any(|v| !v.is_finite() || v.abs() > 100.0) {
-                                    return Err(err(
+                                    return Err(err_limit(
                                         format!("{f}.body"),
+                                        "finite, within ±100 m",
                                         "coordinates must be finite, within ±100 m",
                                     ));
                                 }
@@ -589,8 +620,9 @@ impl DesignScenario {
                             }
                         }
                         if p.target.iter().any(|v| !v.is_finite() || v.abs() > 100.0) {
-                            return Err(err(
+                            return Err(err_limit(
                                 format!("{f}.target"),
+                                "finite, within ±100 m",
                                 "coordinates must be finite, within ±100 m",
                             ));
                         }

@@ -35,7 +35,10 @@ pub fn available(limits: DecodeLimits) -> Vec<Arc<dyn JobRunner>> {
 /// A request body as `T`; a failure names the field to change
 /// (`params.points`, `generations`, `alpha_beta[0]`).
 fn request<T: serde::de::DeserializeOwned>(body: serde_json::Value) -> Result<T, JobError> {
-    crate::fields::from_value(body).map_err(|e| JobError::invalid(e.path_or("body"), e))
+    crate::fields::from_value(body).map_err(|e| {
+        let limit = crate::fields::expected_in(&e.to_string());
+        JobError::invalid(e.path_or("body"), e).with_limit(limit)
+    })
 }
 
 /// Largest side of a rendered example map.
@@ -370,7 +373,7 @@ impl JobRunner for OptimizeJob {
                 "scenario" => e.field,
                 f => format!("scenario.{f}"),
             };
-            let limit = range_in(&e.message);
+            let limit = e.limit.clone().or_else(|| range_in(&e.message));
             JobError::invalid(field, e.message).with_limit(limit)
         };
         let spec = match (&req.scenario, &req.objective) {
@@ -422,7 +425,7 @@ impl JobRunner for OptimizeJob {
         if let Some(k) = req.k {
             scenario.k = k;
             scenario.validate().map_err(|e| {
-                let limit = range_in(&e.message);
+                let limit = e.limit.clone().or_else(|| range_in(&e.message));
                 JobError::invalid(e.field, e.message).with_limit(limit)
             })?;
         }

@@ -260,6 +260,17 @@ fn ctrl_c_stops_the_run_and_writes_the_best_so_far() {
     // SIGINT once the first checkpoint exists: the run stops at its next
     // evaluation, writes result.json and the maps of its best design, says
     // how to continue, and exits 130.
+    stopped_by_signal(libc::SIGINT, 130);
+}
+
+#[test]
+fn sigterm_stops_the_run_like_ctrl_c() {
+    // What `kill`, `timeout`, `docker stop` and systemd send: the same
+    // clean stop, exit 128 + 15.
+    stopped_by_signal(libc::SIGTERM, 143);
+}
+
+fn stopped_by_signal(signal: libc::c_int, status: i32) {
     let dir = scratch();
     let scen = small_table(dir.path());
     let mut child = std::process::Command::new(bin())
@@ -287,10 +298,10 @@ fn ctrl_c_stops_the_run_and_writes_the_best_so_far() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     // SAFETY: a plain kill(2) of our own child.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert_eq!(out.status.code(), Some(status), "{stderr}");
     assert!(stderr.contains("--resume"), "{stderr}");
     let r = read_json(&run.join("result.json"));
     assert_eq!(r["run"]["cancelled"], true, "{r}");

@@ -265,6 +265,92 @@ async fn job_problems_carry_the_field_and_its_limit() {
         assert_eq!(p["field"], field, "{body}: {p:#}");
         assert_eq!(p["limit"], limit, "{body}: {p:#}");
     }
+    // Objective objects: ranges inside the scenario carry theirs too, and
+    // an array longer than its tuple is refused, not cut.
+    let objective = |patch: Value| {
+        let mut o = json!({"scenario": {"table": {}}, "lattice": 6,
+            "terms": [{"term": "table_level", "weight": 1.0}]});
+        for (k, v) in patch.as_object().unwrap() {
+            o[k] = v.clone();
+        }
+        json!({"kind": "optimize", "generations": 1, "population": 2, "scenario": o})
+    };
+    for (body, field, limit) in [
+        (
+            objective(json!({"terms": [{"term": "table_level", "weight": -1.0}]})),
+            "scenario.terms[0].weight",
+            Some(">= 0, finite"),
+        ),
+        (
+            objective(json!({"scenario": {"table": {"mass_kg": 0.0}}})),
+            "scenario.scenario.table.mass_kg",
+            None,
+        ),
+        (
+            objective(json!({"cloth": {"k_base": 0.0}})),
+            "scenario.cloth.k_base",
+            None,
+        ),
+        (
+            objective(json!({"initial_axis": [0.5, 0.5, 9.0]})),
+            "scenario.initial_axis",
+            None,
+        ),
+        (
+            json!({"kind": "calibrate", "alpha_beta": [[1.0, 2.0, 3.0]]}),
+            "alpha_beta[0]",
+            None,
+        ),
+        (
+            plan(json!({"points": 200, "boundaries": [[[10, 10, "junk"], [20, 20]]]})),
+            "params.boundaries[0][0]",
+            None,
+        ),
+    ] {
+        let p = problem(post(&app, body.clone()).await, 422).await;
+        assert!(
+            p["field"].as_str().unwrap().starts_with(field),
+            "{body}: {p:#}"
+        );
+        match limit {
+            Some(l) => assert_eq!(p["limit"], l, "{body}: {p:#}"),
+            None => assert!(
+                p["limit"].as_str().is_some_and(|l| !l.is_empty()),
+                "{body}: {p:#}"
+            ),
+        }
+    }
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idempotency_key_is_one_key_of_at_most_255_characters() {
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let body = json!({"kind": "plan", "density_example": "gradient", "params": {"points": 50}});
+    let r = app
+        .client
+        .post(app.url("/v1/jobs"))
+        .header("content-type", "application/json")
+        .header("Idempotency-Key", "\"a\"")
+        .header("Idempotency-Key", "\"b\"")
+        .body(body.to_string())
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 400).await;
+    assert_eq!(p["field"], "Idempotency-Key", "{p:#}");
+    let r = app
+        .client
+        .post(app.url("/v1/jobs"))
+        .header("content-type", "application/json")
+        .header("Idempotency-Key", "k".repeat(300))
+        .body(body.to_string())
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 422).await;
+    assert_eq!(p["field"], "Idempotency-Key", "{p:#}");
+    assert_eq!(p["limit"], "1..=255 characters", "{p:#}");
     app.stop().await;
 }
 
