@@ -292,6 +292,26 @@ pub fn duplicate_key_message(path: &str) -> String {
     format!("duplicate field `{key}`")
 }
 
+/// `message` without the leading `name: ` labels that only repeat the
+/// components of `path` (`params.limits.max_stitch_mm` and `limits:
+/// max_stitch_mm: 0.1 is outside …` → `0.1 is outside …`): a library
+/// error names its own field, nested, and the problem names the path.
+pub fn without_path_labels(path: &str, message: &str) -> String {
+    let parts: Vec<&str> = path
+        .split(['.', '['])
+        .map(|p| p.trim_end_matches(']'))
+        .filter(|p| !p.is_empty())
+        .collect();
+    let mut rest = message;
+    while let Some(next) = parts
+        .iter()
+        .find_map(|p| rest.strip_prefix(p).and_then(|r| r.strip_prefix(": ")))
+    {
+        rest = next;
+    }
+    rest.to_string()
+}
+
 /// Walks a JSON value and finds the path of the first key repeated
 /// within one object.
 struct DuplicateKeys(String);
@@ -445,6 +465,26 @@ mod tests {
         // Exactly as long, and growable sequences of any length, still read.
         assert_eq!(from_value::<[f64; 2]>(json!([0.5, 1])).unwrap(), [0.5, 1.0]);
         assert_eq!(from_value::<Vec<u8>>(json!([1, 2, 3, 4])).unwrap().len(), 4);
+    }
+
+    #[test]
+    fn path_labels_are_said_once() {
+        assert_eq!(
+            without_path_labels(
+                "params.limits.max_stitch_mm",
+                "limits: max_stitch_mm: 0.1 is outside [0.5, 12.7]"
+            ),
+            "0.1 is outside [0.5, 12.7]"
+        );
+        // Labels of other fields, and text that only starts like one, stay.
+        assert_eq!(
+            without_path_labels("params.points", "radius_mm: too small"),
+            "radius_mm: too small"
+        );
+        assert_eq!(
+            without_path_labels("alpha_beta[0]", "alpha_beta[0] needs two numbers"),
+            "alpha_beta[0] needs two numbers"
+        );
     }
 
     #[test]

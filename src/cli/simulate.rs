@@ -225,9 +225,21 @@ pub fn run(a: SimulateArgs) -> CliResult {
             solve_time
         );
     }
+    if let Some(span) = input.scenario.contact_span_m() {
+        // Fewer than ~2 cells across the body: the contacts, not the
+        // cloth, decide the rest (on 3 × 3 the table even tilts toward its
+        // long legs). Finer than span / 3 is where the tilt settles.
+        let h = input.cloth.size_m / (input.cloth.lattice.max(2) - 1) as f64;
+        if h > 0.5 * span {
+            let n = (3.0 * input.cloth.size_m / span).ceil() as usize + 1;
+            eprintln!(
+                "note: the lattice spacing {h:.3} m is coarse against the body's {span:.2} m contact span: too few particles lie under it for this rest to mean much; use --lattice {n} or more"
+            );
+        }
+    }
     if result.converged_on == sim::Convergence::Resolution {
         eprintln!(
-            "note: the residual {:.1e} is above the tolerance: the solve stopped at the positions' f64 resolution (converged_on: resolution in {}), which this stiff a cloth reaches first",
+            "note: the residual {:.1e} is above the tolerance: the solve stopped at the positions' f64 resolution (converged_on: resolution in {}), which a stiff or finely divided cloth (large k_b, large --lattice) reaches first",
             result.residual,
             a.out.display()
         );

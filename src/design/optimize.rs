@@ -55,6 +55,16 @@ impl std::str::FromStr for Method {
     }
 }
 
+/// As the CLI and the job body spell it (`cmaes`, `adjoint`).
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Method::Cmaes => "cmaes",
+            Method::Adjoint => "adjoint",
+        })
+    }
+}
+
 /// Largest number of generations (iterations) of one run.
 pub const MAX_GENERATIONS: u32 = 100_000;
 
@@ -108,7 +118,7 @@ pub enum OptimizeError {
     Bound { value: f64 },
     #[error("lbfgs.memory: {value} is outside 1..=100")]
     Memory { value: usize },
-    #[error("resume: the checkpoint is for {found:?}, this run uses {wanted:?}")]
+    #[error("resume: the checkpoint is for --method {found}, this run uses --method {wanted}")]
     ResumeMethod { found: Method, wanted: Method },
     #[error("resume: the checkpoint has dimension {found}, the problem has {wanted}")]
     ResumeDimension { found: usize, wanted: usize },
@@ -583,6 +593,21 @@ fn run_adjoint<P: Problem>(
 mod tests {
     use super::*;
     use std::sync::atomic::AtomicUsize;
+
+    #[test]
+    fn a_resume_of_another_method_says_both_as_the_cli_spells_them() {
+        let e = OptimizeError::ResumeMethod {
+            found: Method::Cmaes,
+            wanted: Method::Adjoint,
+        };
+        assert_eq!(
+            e.to_string(),
+            "resume: the checkpoint is for --method cmaes, this run uses --method adjoint"
+        );
+        for m in [Method::Cmaes, Method::Adjoint] {
+            assert_eq!(m.to_string().parse::<Method>(), Ok(m));
+        }
+    }
 
     /// A shifted ellipsoid with its minimum inside the box.
     struct Quad {

@@ -102,7 +102,8 @@ impl PlanJob {
                 f => format!("params.{f}"),
             };
             let limit = e.limit();
-            JobError::invalid(field, e).with_limit(limit)
+            let message = crate::fields::without_path_labels(&field, &e.to_string());
+            JobError::invalid(field, message).with_limit(limit)
         })?;
         let (w, h) = (inputs.density.width(), inputs.density.height());
         let pixels = w as usize * h as usize;

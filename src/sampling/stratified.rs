@@ -100,6 +100,10 @@ pub fn choose_layout(
         None => match start_subgrid(grid, n, inflation) {
             // Enough cells at the thesis' g: 10, 9, 11, 8, 12, ... 1, then
             // 20..=64 upwards, the first within 1 % wins.
+            // Only g that still leave about `MIN_CELLS` cells: a larger g
+            // lands within 1 % with one or two cells, and the sample no
+            // longer follows the density (200 points on a 4-level ramp:
+            // g = 15 on 1 × 2 cells, density exponent 0.004).
             10 => {
                 let mut v = vec![10u32];
                 for d in 1..10 {
@@ -107,6 +111,8 @@ pub fn choose_layout(
                     v.push(10 + d);
                 }
                 v.extend(20..=64);
+                let g_max = max_subgrid(grid, n, inflation);
+                v.retain(|&g| g <= 10 || f64::from(g) <= g_max);
                 v
             }
             // A small count: only g near g₀, so that the cells stay many
@@ -168,14 +174,20 @@ const MIN_CELLS: f64 = 4.0;
 /// mass ratio 2.4: 16 cells gave 1.5 (g = 2 quantises s² to 0, 1, 4), 8
 /// cells 1.5–4.0, 4 cells 2.6–4.0.
 fn start_subgrid(grid: &Grid, n: usize, inflation: u32) -> u32 {
-    let mean = mean_density(grid);
-    let k = inflation.max(1) as f64;
-    let g = (n as f64 / (MIN_CELLS * k * k * mean)).sqrt().floor();
+    let g = max_subgrid(grid, n, inflation);
     if g.is_finite() {
         (g as u32).clamp(1, 10)
     } else {
         10
     }
+}
+
+/// The largest g that leaves about `MIN_CELLS` cells for `n` points
+/// (floored; not clamped).
+fn max_subgrid(grid: &Grid, n: usize, inflation: u32) -> f64 {
+    let mean = mean_density(grid);
+    let k = inflation.max(1) as f64;
+    (n as f64 / (MIN_CELLS * k * k * mean)).sqrt().floor()
 }
 
 /// |total − n|, the layout, its total.

@@ -787,3 +787,31 @@ fn stratified_on_a_light_map_follows_its_one_dark_spot() {
         );
     }
 }
+
+#[test]
+fn stratified_small_counts_on_a_stepped_ramp_keep_enough_cells() {
+    // Four bands ρ = 0, 1/3, 2/3, 1 (a 2-bit ramp): at 200 points the
+    // search once went past g = 10 to g = 15, where one or two cells land
+    // within 1 %, and the sample came out uniform (a quarter of it on the
+    // white band). Now g stays where about four cells remain, and the
+    // right half (mass 5 × the left's) gets at least half-way from uniform
+    // to proportional.
+    let (w, h) = (64usize, 64usize);
+    let v: Vec<f64> = (0..w * h).map(|i| ((i % w) / 16) as f64 / 3.0).collect();
+    let map = DensityMap::from_values(w as u32, h as u32, v, FabricSize::default()).unwrap();
+    for n in [150, 200, 250] {
+        let o = run(&map, &cfg(SamplingMethod::Stratified, n));
+        // N ± 1 % (a layout within it is drawn as eq. 3.2 gives it).
+        let got = o.points.len();
+        assert!(got.abs_diff(n) * 100 <= n, "n = {n}: {got} points");
+        let n = got;
+        let layout = o.stratified.expect("stratified reports its layout");
+        assert!(
+            layout.columns * layout.rows >= 3,
+            "n = {n}: {layout:?} has too few cells to follow the density"
+        );
+        let right = o.points.iter().filter(|p| p[0] >= 50.0).count() as f64;
+        let ratio = right / (n as f64 - right).max(1.0);
+        assert!(ratio >= 3.0, "n = {n}: right/left {ratio:.2}, {layout:?}");
+    }
+}

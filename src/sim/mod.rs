@@ -188,6 +188,19 @@ impl Scenario {
     pub fn table() -> Scenario {
         Scenario::Table(TableSpec::preset())
     }
+
+    /// The smallest span of the body's contact (m): the table's leg
+    /// spacing, the cube's side; None for bare cloth. A lattice whose
+    /// spacing is not well below it has too few particles under the body
+    /// for its rest to say much: one or two cells between the legs decide
+    /// the tilt, whichever way the rounding of the contacts goes.
+    pub fn contact_span_m(&self) -> Option<f64> {
+        match self {
+            Scenario::Cloth => None,
+            Scenario::Table(t) => Some(t.leg_spacing_m),
+            Scenario::Cube(c) => Some(c.side_m),
+        }
+    }
     pub fn cube() -> Scenario {
         Scenario::Cube(CubeSpec::preset())
     }

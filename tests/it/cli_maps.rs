@@ -42,4 +42,11 @@ fn bad_example_arguments_exit_2() {
         &["maps", "example", "flat", "--out", "/nonexistent/dir/x.png"],
         "--out",
     );
+    let e = cli_err(
+        dir.path(),
+        &["maps", "example", "flat", "--out", "x.jpg"],
+        "--out",
+    );
+    assert!(e.contains(".png"), "{e}");
+    assert!(!dir.path().join("x.jpg").exists());
 }

@@ -191,3 +191,32 @@ fn simulate_bad_input_exits_2() {
     );
     assert!(!dir.path().join("x.json").exists());
 }
+
+#[test]
+fn a_lattice_too_coarse_for_the_body_is_noted() {
+    // 4 × 4 over 1 m: 0.33 m between particles against the table's 0.36 m
+    // leg spacing. Solved, but said to mean little; 30 × 30 is not.
+    let dir = scratch();
+    let run = |lattice: &str| {
+        let out = crate::support::cli(
+            dir.path(),
+            &[
+                "simulate",
+                "--scenario",
+                "table",
+                "--lattice",
+                lattice,
+                "--out",
+                "r.json",
+            ],
+        );
+        assert!(out.status.success(), "{out:?}");
+        String::from_utf8(out.stderr).unwrap()
+    };
+    let coarse = run("4");
+    assert!(
+        coarse.contains("note: the lattice spacing 0.333 m") && coarse.contains("--lattice"),
+        "{coarse}"
+    );
+    assert!(!run("30").contains("lattice spacing"));
+}

@@ -320,6 +320,15 @@ async fn job_problems_carry_the_field_and_its_limit() {
             ),
         }
     }
+    // The field is said once, not again by the library's own label.
+    let p = problem(
+        post(&app, plan(json!({"limits": {"max_stitch_mm": 0.1}}))).await,
+        422,
+    )
+    .await;
+    assert_eq!(p["field"], "params.limits.max_stitch_mm", "{p:#}");
+    let detail = p["detail"].as_str().unwrap();
+    assert_eq!(detail.matches("max_stitch_mm").count(), 1, "{p:#}");
     app.stop().await;
 }
 
