@@ -58,6 +58,22 @@ impl From<PathRejection> for ApiError {
 
 impl From<QueryRejection> for ApiError {
     fn from(r: QueryRejection) -> Self {
-        ApiError::bad_request("bad_query_parameter", Some("query"), r.body_text())
+        // axum says "Failed to deserialize query string: size: invalid
+        // digit found in string": the parameter is named there, so the
+        // problem names it too (`query` when it is not).
+        // An unknown one is named in backquotes.
+        let text = r.body_text();
+        let rest = text.split_once("query string: ").map(|(_, r)| r);
+        let named = rest.and_then(|r| {
+            r.strip_prefix("unknown field `")
+                .and_then(|u| u.split_once('`'))
+                .or_else(|| r.split_once(": "))
+                .map(|(name, _)| name)
+        });
+        let field = named
+            .filter(|n| !n.is_empty() && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+            .unwrap_or("query")
+            .to_string();
+        ApiError::bad_request("bad_query_parameter", Some(&field), text)
     }
 }

@@ -85,7 +85,7 @@ impl MachineArgs {
         };
         let label = match &self.label {
             Some(l) => l.clone(),
-            None => default_label(out),
+            None => anistitch::export::label_of(&out.to_string_lossy()),
         };
         Ok(ExportConfig {
             limits,
@@ -95,11 +95,6 @@ impl MachineArgs {
             ..Default::default()
         })
     }
-}
-
-/// The output file's stem as a header-safe label: printable ASCII, ≤ 8.
-pub fn default_label(out: &Path) -> String {
-    anistitch::export::label_of(&out.to_string_lossy())
 }
 
 /// The flag of a machine limit.

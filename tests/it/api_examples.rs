@@ -104,7 +104,7 @@ async fn bad_example_requests_are_problems() {
         .await
         .unwrap();
     let p = problem(r, 400).await;
-    assert_eq!(p["field"], "query");
+    assert_eq!(p["field"], "size", "{p:#}");
     // A misspelt parameter is refused, not served at the default size.
     let r = app
         .client
@@ -113,7 +113,7 @@ async fn bad_example_requests_are_problems() {
         .await
         .unwrap();
     let p = problem(r, 400).await;
-    assert_eq!(p["field"], "query");
+    assert_eq!(p["field"], "sise", "{p:#}");
     assert!(p["detail"].as_str().unwrap().contains("sise"), "{p:#}");
     let r = app
         .client
