@@ -14,6 +14,7 @@
 //! resource and named byte artefacts per id; `plans` decides what they mean.
 
 use super::config::Retention;
+use crate::jobs::db::BeginWrite;
 use chrono::{DateTime, TimeZone, Utc};
 use sqlx::postgres::PgPoolOptions;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
@@ -237,7 +238,7 @@ impl Store {
             .checked_add_signed(ttl)
             .unwrap_or(DateTime::<Utc>::MAX_UTC);
         on_pool!(&self.backend, p => {
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             sqlx::query(
                 "INSERT INTO plans (id, created_at, expires_at, resource, size_bytes)
                  VALUES ($1, $2, $3, $4, $5)",
@@ -330,7 +331,7 @@ impl Store {
     pub async fn put_artefact(&self, id: Uuid, a: Artefact) -> Result<bool, StoreError> {
         let added = a.body.len() as i64;
         let stored = on_pool!(&self.backend, p => {
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             let old: Option<i64> = sqlx::query_scalar(
                 "SELECT CAST(length(body) AS BIGINT) FROM plan_artefacts
                  WHERE plan_id = $1 AND name = $2",
@@ -392,7 +393,7 @@ impl Store {
     /// Delete expired plans, then enforce the size cap.
     pub async fn sweep(&self, now: DateTime<Utc>) -> Result<Swept, StoreError> {
         let expired = on_pool!(&self.backend, p => {
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             sqlx::query(
                 "DELETE FROM plan_artefacts WHERE plan_id IN
                  (SELECT id FROM plans WHERE expires_at <= $1)",
@@ -434,7 +435,7 @@ impl Store {
                 }
                 let id: String = r.get(0);
                 let size: i64 = r.get(1);
-                let mut tx = p.begin().await?;
+                let mut tx = p.begin_write().await?;
                 sqlx::query("DELETE FROM plan_artefacts WHERE plan_id = $1")
                     .bind(id.clone())
                     .execute(&mut *tx)

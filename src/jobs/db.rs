@@ -34,6 +34,39 @@ macro_rules! on_pool {
     };
 }
 
+/// A write transaction. SQLite's is `BEGIN IMMEDIATE`: a deferred one
+/// takes the write lock only at its first write, and when another
+/// connection wrote in between SQLite answers "database is locked" at
+/// once instead of waiting out the busy timeout (a replica's hand-over on
+/// shutdown failed so under load, and the job then waited for the
+/// stranded-job sweep). PostgreSQL's is a plain `BEGIN`.
+pub(crate) trait BeginWrite {
+    type Db: sqlx::Database;
+    fn begin_write(
+        &self,
+    ) -> impl Future<Output = Result<sqlx::Transaction<'static, Self::Db>, sqlx::Error>> + Send;
+}
+
+impl BeginWrite for SqlitePool {
+    type Db = sqlx::Sqlite;
+    fn begin_write(
+        &self,
+    ) -> impl Future<Output = Result<sqlx::Transaction<'static, sqlx::Sqlite>, sqlx::Error>> + Send
+    {
+        self.begin_with("BEGIN IMMEDIATE")
+    }
+}
+
+impl BeginWrite for PgPool {
+    type Db = sqlx::Postgres;
+    fn begin_write(
+        &self,
+    ) -> impl Future<Output = Result<sqlx::Transaction<'static, sqlx::Postgres>, sqlx::Error>> + Send
+    {
+        self.begin()
+    }
+}
+
 /// A database holding the job tables and the queue.
 #[derive(Clone, Debug)]
 pub enum JobDb {
@@ -259,7 +292,7 @@ impl JobDb {
                     .await
                     .map_err(|e| JobError::Queue(format!("apalis-postgres setup: {e}")))?;
                 // Two replicas starting together would race on CREATE TABLE.
-                let mut tx = p.begin().await?;
+                let mut tx = p.begin_write().await?;
                 sqlx::query("SELECT pg_advisory_xact_lock(7246150163)")
                     .execute(&mut *tx)
                     .await?;
@@ -338,7 +371,7 @@ impl JobDb {
                 body!(tx)
             }
             JobDb::Postgres(p) => {
-                let mut tx = p.begin().await?;
+                let mut tx = p.begin_write().await?;
                 sqlx::query("SELECT pg_advisory_xact_lock(7246150164)")
                     .execute(&mut *tx)
                     .await?;
@@ -432,7 +465,7 @@ impl JobDb {
         let q = "DELETE FROM anistitch_jobs WHERE id = $1 \
                  AND status IN ('succeeded', 'failed', 'canceled')";
         let deleted = on_pool!(self, p => {
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             let n = sqlx::query(q).bind(id).execute(&mut *tx).await?.rows_affected();
             if n > 0 {
                 for table in ["anistitch_job_inputs", "anistitch_job_checkpoints", "anistitch_job_artefacts"] {
@@ -527,7 +560,7 @@ impl JobDb {
                  WHERE id = $1 AND lease_owner = $2 AND status = 'processing'";
         Ok(on_pool!(self, p => {
             let q = if self.backend_name() == "postgres" { q.replace("$4", "$4::text") } else { q.to_string() };
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             let n = sqlx::query(sqlx::AssertSqlSafe(q))
                 .bind(id).bind(owner).bind(now_ms).bind(progress.as_deref())
                 .execute(&mut *tx).await?.rows_affected();
@@ -567,7 +600,7 @@ impl JobDb {
         for id in ids {
             let task = new_task(task_args(&id), max_attempts);
             let pushed = on_pool!(self, p => {
-                let mut tx = p.begin().await?;
+                let mut tx = p.begin_write().await?;
                 let hit = sqlx::query(touch).bind(&id).bind(now_ms).bind(before_ms)
                     .execute(&mut *tx).await?.rows_affected();
                 if hit == 0 {
@@ -643,7 +676,7 @@ impl JobDb {
         let prune = "DELETE FROM anistitch_job_checkpoints WHERE job_id = $1 AND generation <= $2";
         let generation = cp.generation.min(i64::MAX as u64) as i64;
         Ok(on_pool!(self, p => {
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             let owned: Option<i32> = sqlx::query_scalar(own).bind(id).bind(owner).fetch_optional(&mut *tx).await?;
             if owned.is_none() {
                 false
@@ -714,7 +747,7 @@ impl JobDb {
         let status = status.as_str();
         Ok(on_pool!(self, p => {
             let upd = if self.backend_name() == "postgres" { upd.replace("$7", "$7::text") } else { upd.to_string() };
-            let mut tx = p.begin().await?;
+            let mut tx = p.begin_write().await?;
             let n = sqlx::query(sqlx::AssertSqlSafe(upd))
                 .bind(id).bind(owner).bind(status).bind(result.as_deref()).bind(error.as_deref())
                 .bind(&names).bind(progress.as_deref()).bind(now_ms).bind(now_ms + ttl_ms)
