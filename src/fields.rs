@@ -239,6 +239,15 @@ impl<'de> serde::de::SeqAccess<'de> for StrictSeq<'de> {
     }
 }
 
+/// The range in an "X is outside RANGE" message of the library's
+/// validators (`0 is outside 1..=16; …` → `1..=16`), as a problem's
+/// `limit`.
+pub fn range_in(message: &str) -> Option<String> {
+    let (_, rest) = message.split_once(" is outside ")?;
+    let range = rest.split([';', ' ']).next().unwrap_or(rest);
+    (!range.is_empty()).then(|| range.to_string())
+}
+
 /// What a serde error says was expected (`invalid type: string "x",
 /// expected u32` → `u32`; `invalid length 3, expected an array of length
 /// 2` → `an array of length 2`), as the `limit` of a problem: the rule the

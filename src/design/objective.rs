@@ -69,11 +69,7 @@ fn err(field: impl Into<String>, message: impl std::fmt::Display) -> ObjectiveEr
     let message = crate::fields::say_once(&[&field], message);
     // "… is outside 2..=100": the range is the limit; a type error's is
     // what serde expected.
-    let limit = message
-        .split_once(" is outside ")
-        .map(|(_, rest)| rest.split([';', ' ']).next().unwrap_or(rest).to_string())
-        .filter(|r| !r.is_empty())
-        .or_else(|| crate::fields::expected_in(&message));
+    let limit = crate::fields::range_in(&message).or_else(|| crate::fields::expected_in(&message));
     ObjectiveError {
         field,
         message,

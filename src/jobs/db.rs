@@ -367,7 +367,7 @@ impl JobDb {
         }
         match self {
             JobDb::Sqlite(p) => {
-                let mut tx = p.begin_with("BEGIN IMMEDIATE").await?;
+                let mut tx = p.begin_write().await?;
                 body!(tx)
             }
             JobDb::Postgres(p) => {

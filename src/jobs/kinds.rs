@@ -48,14 +48,6 @@ const MAX_EXAMPLE_PX: u32 = 2048;
 /// when the decode limits are).
 const DEFAULT_EXAMPLE_PX: u32 = 256;
 
-/// The range in an "X is outside RANGE" message of the library's
-/// validators, whose errors carry no separate limit.
-fn range_in(message: &str) -> Option<String> {
-    let (_, rest) = message.split_once(" is outside ")?;
-    let range = rest.split([';', ' ']).next().unwrap_or(rest);
-    (!range.is_empty()).then(|| range.to_string())
-}
-
 /// The body of a `plan` job (besides `kind`): the planner's parameters,
 /// and the maps as uploaded parts (`density`, `direction`) or example names.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -374,7 +366,7 @@ impl JobRunner for OptimizeJob {
                 "scenario" => e.field,
                 f => format!("scenario.{f}"),
             };
-            let limit = e.limit.clone().or_else(|| range_in(&e.message));
+            let limit = e.limit.clone();
             JobError::invalid(field, e.message).with_limit(limit)
         };
         let spec = match (&req.scenario, &req.objective) {
@@ -426,7 +418,7 @@ impl JobRunner for OptimizeJob {
         if let Some(k) = req.k {
             scenario.k = k;
             scenario.validate().map_err(|e| {
-                let limit = e.limit.clone().or_else(|| range_in(&e.message));
+                let limit = e.limit.clone();
                 JobError::invalid(e.field, e.message).with_limit(limit)
             })?;
         }
