@@ -69,8 +69,21 @@ pub fn join(prefix: &str, path: &str) -> String {
 /// about objects: where a struct is expected only a JSON object is taken
 /// (serde's derive also reads a struct from an array of its fields in
 /// order, so `"params": [300, "dither"]` was a valid plan).
+///
+/// Where a name from a fixed set (an enum such as `planner`) got a value
+/// of another type, serde says only "expected string or map"; the error
+/// then lists the names, found by reading the document once more with an
+/// empty name in that place.
 pub fn from_value<T: DeserializeOwned>(v: serde_json::Value) -> Result<T, FieldError> {
-    serde_path_to_error::deserialize(Strict(&v)).map_err(FieldError::of)
+    let e = match strict::<T>(&v) {
+        Ok(t) => return Ok(t),
+        Err(e) => e,
+    };
+    Err(naming_variants::<T>(e, v))
+}
+
+fn strict<T: DeserializeOwned>(v: &serde_json::Value) -> Result<T, FieldError> {
+    serde_path_to_error::deserialize(Strict(v)).map_err(FieldError::of)
 }
 
 /// A `serde_json::Value` read as `&Value` reads itself, except that a
@@ -148,7 +161,15 @@ impl<'de> serde::Deserializer<'de> for Strict<'de> {
         variants: &'static [&'static str],
         v: V,
     ) -> Result<V::Value, JsonError> {
-        self.0.deserialize_enum(name, variants, v)
+        // An externally tagged variant's content is read strictly too
+        // (`{"cube": [0.1, 2.0]}` was a cube of side 0.1 and mass 2).
+        match self.0 {
+            serde_json::Value::Object(m) if m.len() == 1 => {
+                let (variant, value) = m.iter().next().expect("one entry");
+                v.visit_enum(StrictEnum { variant, value })
+            }
+            other => other.deserialize_enum(name, variants, v),
+        }
     }
 
     fn deserialize_ignored_any<V: serde::de::Visitor<'de>>(
@@ -161,6 +182,62 @@ impl<'de> serde::Deserializer<'de> for Strict<'de> {
     serde::forward_to_deserialize_any! {
         bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string
         bytes byte_buf unit unit_struct seq tuple tuple_struct map identifier
+    }
+}
+
+/// One `{"variant": content}` entry, its content read by [`Strict`].
+struct StrictEnum<'a> {
+    variant: &'a str,
+    value: &'a serde_json::Value,
+}
+
+impl<'de> serde::de::EnumAccess<'de> for StrictEnum<'de> {
+    type Error = JsonError;
+    type Variant = Strict<'de>;
+
+    fn variant_seed<S: serde::de::DeserializeSeed<'de>>(
+        self,
+        seed: S,
+    ) -> Result<(S::Value, Strict<'de>), JsonError> {
+        let key = seed.deserialize(serde::de::value::BorrowedStrDeserializer::new(self.variant))?;
+        Ok((key, Strict(self.value)))
+    }
+}
+
+impl<'de> serde::de::VariantAccess<'de> for Strict<'de> {
+    type Error = JsonError;
+
+    fn unit_variant(self) -> Result<(), JsonError> {
+        match self.0 {
+            serde_json::Value::Null => Ok(()),
+            other => Err(serde::de::Error::invalid_type(
+                unexpected(other),
+                &"unit variant",
+            )),
+        }
+    }
+
+    fn newtype_variant_seed<T: serde::de::DeserializeSeed<'de>>(
+        self,
+        seed: T,
+    ) -> Result<T::Value, JsonError> {
+        seed.deserialize(self)
+    }
+
+    fn tuple_variant<V: serde::de::Visitor<'de>>(
+        self,
+        _len: usize,
+        v: V,
+    ) -> Result<V::Value, JsonError> {
+        serde::Deserializer::deserialize_any(self, v)
+    }
+
+    fn struct_variant<V: serde::de::Visitor<'de>>(
+        self,
+        fields: &'static [&'static str],
+        v: V,
+    ) -> Result<V::Value, JsonError> {
+        serde::Deserializer::deserialize_struct(self, "", fields, v)
     }
 }
 
@@ -256,6 +333,57 @@ pub fn expected_in(message: &str) -> Option<String> {
     let (_, rest) = message.split_once(", expected ")?;
     let rest = rest.split(" at line ").next().unwrap_or(rest).trim();
     (!rest.is_empty()).then(|| rest.to_string())
+}
+
+/// The value at `path` (as [`FieldError::path`] writes it: `a.b[2].c`)
+/// inside `v`, for rewriting it.
+fn value_at_mut<'a>(v: &'a mut serde_json::Value, path: &str) -> Option<&'a mut serde_json::Value> {
+    let mut at = v;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        let (key, mut rest) = part.split_once('[').map_or((part, ""), |(k, r)| (k, r));
+        if !key.is_empty() {
+            at = at.get_mut(key)?;
+        }
+        while !rest.is_empty() {
+            let (index, after) = rest.split_once(']')?;
+            at = at.get_mut(index.parse::<usize>().ok()?)?;
+            rest = after.strip_prefix('[').unwrap_or(after);
+        }
+    }
+    Some(at)
+}
+
+fn naming_variants<T: DeserializeOwned>(e: FieldError, mut v: serde_json::Value) -> FieldError {
+    let msg = e.error.to_string();
+    let Some(got) = msg
+        .strip_prefix("invalid type: ")
+        .or_else(|| msg.strip_prefix("invalid value: "))
+        .and_then(|r| {
+            r.strip_suffix(", expected string or map")
+                .or_else(|| r.strip_suffix(", expected map with a single key"))
+        })
+    else {
+        return e;
+    };
+    let Some(slot) = value_at_mut(&mut v, &e.path) else {
+        return e;
+    };
+    *slot = serde_json::Value::String(String::new());
+    let names = match strict::<T>(&v) {
+        Err(p) if p.path == e.path => p
+            .error
+            .to_string()
+            .split_once(", expected ")
+            .map(|(_, names)| names.to_string()),
+        _ => None,
+    };
+    match names {
+        Some(names) => FieldError {
+            error: serde::de::Error::custom(format_args!("invalid type: {got}, expected {names}")),
+            path: e.path,
+        },
+        None => e,
+    }
 }
 
 /// A number as an error message shows it: as Rust's `Display` when it is
@@ -407,6 +535,64 @@ mod tests {
 
     fn path_of(v: serde_json::Value) -> String {
         from_value::<Outer>(v).unwrap_err().path
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(rename_all = "lowercase")]
+    #[allow(dead_code)]
+    enum Pick {
+        Tree,
+        Tsp,
+        Other,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[allow(dead_code)]
+    struct Picks {
+        picks: Vec<Option<Pick>>,
+    }
+
+    #[test]
+    fn a_name_of_the_wrong_type_lists_the_names_at_its_path() {
+        use serde_json::json;
+        for (bad, got) in [
+            (json!(5), "integer `5`"),
+            (json!([]), "sequence"),
+            (json!({}), "map"),
+        ] {
+            let e = from_value::<Picks>(json!({"picks": ["tree", bad]})).unwrap_err();
+            assert_eq!(e.path, "picks[1]");
+            assert_eq!(
+                e.error.to_string(),
+                format!("invalid type: {got}, expected one of `tree`, `tsp`, `other`")
+            );
+        }
+        // An externally tagged variant's content is read strictly.
+        #[derive(Debug, Deserialize)]
+        #[serde(rename_all = "lowercase", deny_unknown_fields)]
+        #[allow(dead_code)]
+        enum Body {
+            Cube { side: f64, mass: f64 },
+            Sphere(Inner),
+            Plain,
+        }
+        assert!(from_value::<Body>(json!({"cube": {"side": 0.1, "mass": 2.0}})).is_ok());
+        assert!(from_value::<Body>(json!({"sphere": {"points": 3}})).is_ok());
+        assert!(from_value::<Body>(json!("plain")).is_ok());
+        for bad in [json!({"cube": [0.1, 2.0]}), json!({"sphere": [3]})] {
+            let e = from_value::<Body>(bad.clone()).unwrap_err();
+            assert!(e.error.to_string().contains("a JSON object"), "{bad}: {e}");
+        }
+        // A wrong name keeps serde's own message.
+        let e = from_value::<Picks>(json!({"picks": ["tsp", "nope"]})).unwrap_err();
+        assert!(
+            e.error.to_string().starts_with("unknown variant `nope`"),
+            "{e}"
+        );
+        assert_eq!(
+            value_at_mut(&mut json!({"a": [{"b": [0, 7]}]}), "a[0].b[1]").cloned(),
+            Some(json!(7))
+        );
     }
 
     #[test]

@@ -146,6 +146,23 @@ impl PlanParams {
                 "give at most one of omega, target_scr and omega_from_blue".to_string(),
             );
         }
+        // ω, α and β weigh the thesis cost's direction terms; under
+        // `length` they would be silently ignored.
+        if self.cost == CostKind::Length {
+            let d = PlanParams::default();
+            let unused = [
+                ("omega", self.omega.is_some()),
+                ("omega_from_blue", self.omega_from_blue),
+                ("alpha", self.alpha != d.alpha),
+                ("beta", self.beta != d.beta),
+            ];
+            if let Some(&(field, _)) = unused.iter().find(|(_, given)| *given) {
+                return bad(
+                    field,
+                    "has no effect with cost `length` (it weighs the thesis cost's direction terms); leave it out or use cost `thesis`".to_string(),
+                );
+            }
+        }
         if self.target_scr.is_some() && self.cost != CostKind::Thesis {
             return bad(
                 "target_scr",
@@ -617,6 +634,44 @@ mod tests {
             Ok(()) => "ok".to_string(),
         };
         assert_eq!(field(PlanParams::default()), "ok");
+        // What weighs only the thesis cost is refused under `length`.
+        let length = || PlanParams {
+            cost: CostKind::Length,
+            ..Default::default()
+        };
+        assert_eq!(field(length()), "ok");
+        for (p, f) in [
+            (
+                PlanParams {
+                    omega: Some(0.5),
+                    ..length()
+                },
+                "omega",
+            ),
+            (
+                PlanParams {
+                    omega_from_blue: true,
+                    ..length()
+                },
+                "omega_from_blue",
+            ),
+            (
+                PlanParams {
+                    alpha: 50.0,
+                    ..length()
+                },
+                "alpha",
+            ),
+            (
+                PlanParams {
+                    beta: 50.0,
+                    ..length()
+                },
+                "beta",
+            ),
+        ] {
+            assert_eq!(field(p), f);
+        }
         for w in [f64::NAN, -0.1, 1.5] {
             assert_eq!(
                 field(PlanParams {

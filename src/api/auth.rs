@@ -42,13 +42,48 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// Parse key files: one key per line; blank lines and `#` comments skipped.
-pub fn parse_key_file(text: &str) -> Vec<String> {
-    text.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .map(str::to_string)
-        .collect()
+/// The shortest key accepted.
+pub const MIN_KEY_LEN: usize = 16;
+
+/// Why a key is refused, or None: at least [`MIN_KEY_LEN`] visible ASCII
+/// characters (no spaces), so that a key cannot be guessed or mangled by a
+/// header.
+pub fn key_problem(k: &str) -> Option<String> {
+    if let Some(c) = k.chars().find(|c| !c.is_ascii_graphic()) {
+        return Some(format!(
+            "a key holds {c:?}; keys are >= {MIN_KEY_LEN} visible ASCII characters, without spaces"
+        ));
+    }
+    (k.len() < MIN_KEY_LEN).then(|| {
+        format!(
+            "a key of {} characters is too short; keys are >= {MIN_KEY_LEN} visible ASCII characters",
+            k.len()
+        )
+    })
+}
+
+/// Parse a key file: one key per line; blank lines, lines starting with
+/// `#` and a ` # comment` after a key are skipped. Every key is checked
+/// ([`key_problem`]); an error names the line.
+pub fn parse_key_file(text: &str) -> Result<Vec<String>, String> {
+    let mut keys = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.is_empty() || l.starts_with('#') {
+            continue;
+        }
+        // A comment after the key begins with whitespace and `#` (a `#`
+        // inside a key is a key character).
+        let key = l
+            .find(|c: char| c.is_whitespace())
+            .filter(|&i| l[i..].trim_start().starts_with('#'))
+            .map_or(l, |i| &l[..i]);
+        if let Some(problem) = key_problem(key) {
+            return Err(format!("line {}: {problem}", n + 1));
+        }
+        keys.push(key.to_string());
+    }
+    Ok(keys)
 }
 
 /// Middleware for the `/v1` routes.
@@ -88,7 +123,29 @@ mod tests {
 
     #[test]
     fn key_file_skips_comments_and_blanks() {
-        let keys = parse_key_file("# ops team\n  key-one-0123456789 \n\nkey-two-0123456789\n");
-        assert_eq!(keys, vec!["key-one-0123456789", "key-two-0123456789"]);
+        let keys = parse_key_file(
+            "# ops team\n  key-one-0123456789 \n\nkey-two-0123456789\t# prod\nkey#three-0123456789\n",
+        );
+        assert_eq!(
+            keys.unwrap(),
+            vec![
+                "key-one-0123456789",
+                "key-two-0123456789",
+                "key#three-0123456789"
+            ]
+        );
+    }
+
+    #[test]
+    fn key_file_errors_name_the_line_and_the_rule() {
+        let e = parse_key_file("# keys\n0123456789abcdef\nshort\n").unwrap_err();
+        assert!(
+            e.starts_with("line 3: a key of 5 characters is too short"),
+            "{e}"
+        );
+        assert!(e.contains(">= 16 visible ASCII"), "{e}");
+        // Two words on a line are not a key and a comment.
+        let e = parse_key_file("0123456789abcdef prod\n").unwrap_err();
+        assert!(e.starts_with("line 1: a key holds ' '"), "{e}");
     }
 }

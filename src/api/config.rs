@@ -109,6 +109,31 @@ impl Default for ServiceConfig {
     }
 }
 
+/// Whether `o` is a serialised origin as a browser sends it in `Origin`
+/// (RFC 6454: scheme "://" host [":" port], nothing after): CORS compares
+/// it byte for byte, so `https://a.example/` would never match anything.
+fn is_origin(o: &str) -> bool {
+    let Some((scheme, rest)) = o.split_once("://") else {
+        return false;
+    };
+    let scheme_ok = !scheme.is_empty()
+        && scheme.starts_with(|c: char| c.is_ascii_alphabetic())
+        && scheme
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c));
+    let (host, port) = match rest.rsplit_once(':') {
+        // An IPv6 literal holds colons of its own.
+        Some((h, p)) if !p.contains(']') => (h, Some(p)),
+        _ => (rest, None),
+    };
+    let host_ok = !host.is_empty()
+        && host
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-.[]:".contains(c));
+    let port_ok = port.is_none_or(|p| !p.is_empty() && p.len() <= 5 && p.parse::<u16>().is_ok());
+    scheme_ok && host_ok && port_ok
+}
+
 /// A configuration value out of range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field}: {value} is outside {range}")]
@@ -154,23 +179,54 @@ impl ServiceConfig {
             return err("sweep_every", "0".into(), "> 0 s");
         }
         for k in &self.api_keys {
-            if k.len() < 16 || !k.bytes().all(|b| b.is_ascii_graphic()) {
+            if crate::api::auth::key_problem(k).is_some() {
                 return err(
                     "api_keys",
                     format!("a key of {} characters", k.len()),
-                    "keys of >= 16 visible ASCII characters",
+                    "keys of >= 16 visible ASCII characters without spaces",
                 );
             }
         }
         for o in &self.cors_origins {
-            if o != "*" && axum::http::HeaderValue::from_str(o).is_err() {
+            if o != "*" && !is_origin(o) {
                 return err(
                     "cors_origin",
                     o.clone(),
-                    "an origin such as https://example.com",
+                    "origins such as https://example.com or http://localhost:3000 (scheme://host[:port], no path, no trailing slash) or *",
                 );
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod origin_tests {
+    use super::is_origin;
+
+    #[test]
+    fn origins_are_what_browsers_send() {
+        for ok in [
+            "https://studio.example",
+            "http://localhost:3000",
+            "http://127.0.0.1:8080",
+            "http://[::1]:8080",
+            "app+x://host",
+        ] {
+            assert!(is_origin(ok), "{ok}");
+        }
+        for bad in [
+            "https://studio.example/",
+            "https://studio.example/path",
+            "not a url",
+            "studio.example",
+            "https://",
+            "https://a.example:",
+            "https://a.example:99999",
+            "https://a b",
+            "://host",
+        ] {
+            assert!(!is_origin(bad), "{bad}");
+        }
     }
 }

@@ -44,8 +44,8 @@ pub const DEFAULT_SIZE: u32 = 256;
 // A misspelt `size` is refused, not served at the default size.
 #[serde(deny_unknown_fields)]
 pub struct SizeQuery {
-    /// Side of the square PNG in pixels (default 256; at most the
-    /// server's PNG side limit).
+    /// Side of the square PNG in pixels (default 256, or the server's PNG
+    /// side limit when smaller; at most that limit).
     #[param(minimum = 1, maximum = 4096)]
     pub size: Option<u32>,
 }
@@ -83,6 +83,13 @@ pub async fn list() -> Json<ExampleList> {
 pub fn max_size(state: &AppState) -> u32 {
     let d = &state.config.limits.decode;
     ex::MAX_SIZE_PX.min(d.max_width).min(d.max_height)
+}
+
+/// The side an example is rendered at when the request names none:
+/// [`DEFAULT_SIZE`], or the server's PNG side limit when that is smaller
+/// (a server limited to 100 px must not refuse its own default).
+pub fn default_size(state: &AppState) -> u32 {
+    DEFAULT_SIZE.min(max_size(state))
 }
 
 /// Render example `name` at `size` px on the CPU pool.
@@ -126,12 +133,19 @@ pub fn cpu_error(state: &AppState, e: CpuError) -> ApiError {
         CpuError::Deadline { deadline } => ApiError::invalid(
             "deadline_exceeded",
             "params",
-            Some(format!("{} s of CPU time", deadline.as_secs_f64())),
+            Some(format!("{} s of run time", deadline.as_secs_f64())),
             format!(
-                "the work took longer than the server's limit of {} s and was cancelled; ask for less (fewer points, smaller maps)",
+                "the work ran longer than the server's limit of {} s and was cancelled; ask for less (fewer points, smaller maps)",
                 deadline.as_secs_f64()
             ),
         ),
+        CpuError::QueueTimeout { waited } => ApiError::Unavailable {
+            detail: format!(
+                "every CPU slot stayed busy for {} s (the server's plan deadline), so the work did not start; retry later",
+                waited.as_secs_f64()
+            ),
+            retry_after_s,
+        },
         CpuError::ShuttingDown => ApiError::Unavailable {
             detail: "the server is shutting down".into(),
             retry_after_s,
@@ -168,7 +182,7 @@ pub async fn png(
     let name = file
         .strip_suffix(".png")
         .ok_or_else(|| ApiError::not_found(format!("`{file}` (example URLs end in .png)")))?;
-    let size = q.size.unwrap_or(DEFAULT_SIZE);
+    let size = q.size.unwrap_or_else(|| default_size(&state));
     // The generators are fixed per build, so the tag is known before
     // rendering and a revalidation costs no CPU.
     let etag = format!("\"ex-{name}-{size}-{}\"", env!("CARGO_PKG_VERSION"));

@@ -830,6 +830,11 @@ pub async fn events(
         .and_then(|v| v.trim().parse().ok())
         .unwrap_or(0);
     let sys = s.jobs.clone();
+    // A stream ends when the server shuts down: a watcher reconnects with
+    // Last-Event-ID (to another replica, or after the restart), and an
+    // open stream must not hold the process for its whole shutdown grace
+    // while the job it watches has already been handed over.
+    let shutdown = s.jobs.shutdown_token();
     let stream = async_stream::stream! {
         let mut sent = resume;
         let mut last_progress: Option<tokio::time::Instant> = None;
@@ -855,7 +860,10 @@ pub async fn events(
                 last_progress = Some(tokio::time::Instant::now());
                 yield Ok(event("progress", &current));
             }
-            tokio::time::sleep(EVENT_POLL).await;
+            tokio::select! {
+                _ = tokio::time::sleep(EVENT_POLL) => {}
+                _ = shutdown.cancelled() => break,
+            }
         }
     };
     let mut res = Sse::new(stream)

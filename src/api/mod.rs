@@ -205,11 +205,16 @@ fn cors_layer(origins: &[String]) -> Option<CorsLayer> {
         CorsLayer::new()
             .allow_origin(allow)
             .allow_methods([Method::GET, Method::POST, Method::DELETE, Method::OPTIONS])
+            // Every request header the API reads: a browser cannot send
+            // one the preflight does not allow (jobs' retries need
+            // Idempotency-Key, their event streams Last-Event-ID).
             .allow_headers([
                 header::CONTENT_TYPE,
                 header::AUTHORIZATION,
                 header::IF_NONE_MATCH,
                 REQUEST_ID,
+                HeaderName::from_static("idempotency-key"),
+                HeaderName::from_static("last-event-id"),
             ])
             .expose_headers([
                 header::LOCATION,
@@ -253,6 +258,9 @@ where
         r = server => r.map_err(ServeError::Io),
         _ = async { started.notified().await; tokio::time::sleep(grace).await } => {
             tracing::warn!(?grace, "grace period over: stopping with requests still in flight");
+            // Their answers can no longer be sent: stop their work too,
+            // or the process outlives the grace by as long as it runs.
+            state.cpu.abort_running();
             Ok(())
         }
     };

@@ -193,7 +193,8 @@ pub struct PlanRequest {
     pub direction_png: Option<String>,
     /// Built-in direction example, e.g. `circles-tangent`.
     pub direction_example: Option<String>,
-    /// Side of rendered example maps, px (default 256).
+    /// Side of rendered example maps, px (default 256, or the server's PNG
+    /// side limit when smaller).
     #[schema(minimum = 1, maximum = 2048)]
     pub example_size: Option<u32>,
     #[serde(default)]
@@ -323,7 +324,7 @@ struct Submission {
 
 /// A serde error as a problem naming the field path: broken JSON is 400,
 /// a value of the wrong type, out of range or unknown is 422.
-fn json_error(
+fn json_error<T: serde::de::DeserializeOwned>(
     e: serde_path_to_error::Error<serde_json::Error>,
     prefix: &str,
     bytes: &[u8],
@@ -342,6 +343,17 @@ fn json_error(
             Some("each field at most once".into()),
             format!("{field}: {message}"),
         );
+    }
+    // serde_json's streaming reader calls a value of the wrong type where
+    // a name from a fixed set belongs (`"planner": null`) a syntax error
+    // ("expected value"), though the document is valid JSON: read as a
+    // value, the field and the names it takes come out.
+    use serde_json::error::Category;
+    if matches!(e.inner().classify(), Category::Syntax | Category::Eof)
+        && let Ok(v) = serde_json::from_slice::<serde_json::Value>(bytes)
+        && let Err(typed) = crate::fields::from_value::<T>(v)
+    {
+        return field_error(typed, prefix);
     }
     field_error(crate::fields::FieldError::of(e), prefix)
 }
@@ -413,8 +425,8 @@ fn field_error(e: crate::fields::FieldError, prefix: &str) -> ApiError {
 
 fn parse_params(bytes: &[u8]) -> Result<PlanParams, ApiError> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
-    let p: PlanParams =
-        serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, "params", bytes))?;
+    let p: PlanParams = serde_path_to_error::deserialize(&mut de)
+        .map_err(|e| json_error::<PlanParams>(e, "params", bytes))?;
     de.end().map_err(|e| {
         ApiError::bad_request("malformed_json", Some("params"), format!("params: {e}"))
     })?;
@@ -597,8 +609,8 @@ async fn read_json(s: &AppState, req: Request) -> Result<Submission, ApiError> {
         ));
     }
     let mut de = serde_json::Deserializer::from_slice(&bytes);
-    let body: PlanRequest =
-        serde_path_to_error::deserialize(&mut de).map_err(|e| json_error(e, "", &bytes))?;
+    let body: PlanRequest = serde_path_to_error::deserialize(&mut de)
+        .map_err(|e| json_error::<PlanRequest>(e, "", &bytes))?;
     de.end()
         .map_err(|e| ApiError::bad_request("malformed_json", Some("body"), format!("body: {e}")))?;
     refuse_arrays_as_objects::<PlanRequest>(&bytes, "")?;
@@ -646,7 +658,9 @@ async fn read_json(s: &AppState, req: Request) -> Result<Submission, ApiError> {
         ex::ExampleKind::Direction,
     )?;
     let max = max_size(s);
-    let example_size = body.example_size.unwrap_or(DEFAULT_EXAMPLE_PX);
+    let example_size = body
+        .example_size
+        .unwrap_or_else(|| super::examples::default_size(s));
     if example_size == 0 || example_size > max {
         return Err(ApiError::invalid(
             "size_out_of_range",

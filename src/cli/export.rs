@@ -31,18 +31,19 @@ pub struct MachineArgs {
     /// Design name in the file header (default: the output file's name, up to 8 characters).
     #[arg(long)]
     pub label: Option<String>,
-    /// Hoop WIDTHxHEIGHT in mm; the design is centred in it.
-    #[arg(long, default_value = "100x100")]
-    pub hoop: String,
-    /// Longest stitch the machine makes, mm.
-    #[arg(long, default_value_t = MachineLimits::default().max_stitch_mm)]
-    pub max_stitch_mm: f64,
-    /// Shortest stitch allowed, mm.
-    #[arg(long, default_value_t = MachineLimits::default().min_stitch_mm)]
-    pub min_stitch_mm: f64,
-    /// Most penetrations allowed in one hole.
-    #[arg(long, default_value_t = MachineLimits::default().max_penetrations)]
-    pub max_penetrations: u32,
+    /// Hoop WIDTHxHEIGHT in mm; the design is centred in it (default: the
+    /// plan's own, else 100x100).
+    #[arg(long, allow_hyphen_values = true)]
+    pub hoop: Option<String>,
+    /// Longest stitch the machine makes, mm (default: the plan's own, else 12.1).
+    #[arg(long, allow_negative_numbers = true)]
+    pub max_stitch_mm: Option<f64>,
+    /// Shortest stitch allowed, mm (default: the plan's own, else 0.5).
+    #[arg(long, allow_negative_numbers = true)]
+    pub min_stitch_mm: Option<f64>,
+    /// Most penetrations allowed in one hole (default: the plan's own, else 8).
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub max_penetrations: Option<u32>,
     /// What goes to the hoop centre: `fabric` (the fabric's centre) or `design` (the design's).
     #[arg(long, default_value = "fabric")]
     pub centre: String,
@@ -52,20 +53,28 @@ pub struct MachineArgs {
 }
 
 impl MachineArgs {
-    /// The export configuration for a fabric of `fabric_mm` written to `out`.
+    /// The export configuration for a fabric of `fabric_mm` written to
+    /// `out`: each limit from its flag, else from `plan` (the limits the
+    /// plan was made for, so that the file is the one the service and
+    /// `plan --dst` write), else the default.
     pub fn config(
         &self,
         fabric_mm: Option<(f64, f64)>,
+        plan: Option<MachineLimits>,
         out: &Path,
     ) -> Result<ExportConfig, CliError> {
-        let (hoop_width_mm, hoop_height_mm) = super::inspect::parse_hoop("--hoop", &self.hoop)?;
+        let base = plan.unwrap_or_default();
+        let (hoop_width_mm, hoop_height_mm) = match &self.hoop {
+            Some(h) => super::inspect::parse_hoop("--hoop", h)?,
+            None => (base.hoop_width_mm, base.hoop_height_mm),
+        };
         let limits = MachineLimits {
-            max_stitch_mm: self.max_stitch_mm,
-            min_stitch_mm: self.min_stitch_mm,
-            max_penetrations: self.max_penetrations,
+            max_stitch_mm: self.max_stitch_mm.unwrap_or(base.max_stitch_mm),
+            min_stitch_mm: self.min_stitch_mm.unwrap_or(base.min_stitch_mm),
+            max_penetrations: self.max_penetrations.unwrap_or(base.max_penetrations),
             hoop_width_mm,
             hoop_height_mm,
-            ..Default::default()
+            ..base
         };
         limits
             .validate()
@@ -143,7 +152,16 @@ struct PlanFile {
     version: u32,
     #[serde(default)]
     fabric_mm: Option<FabricMm>,
+    /// The plan's parameters; only its machine limits are read.
+    #[serde(default)]
+    params: Option<PlanFileParams>,
     needle_events: Vec<NeedleEvent>,
+}
+
+#[derive(Deserialize)]
+struct PlanFileParams {
+    #[serde(default)]
+    limits: Option<MachineLimits>,
 }
 
 #[derive(Deserialize)]
@@ -184,7 +202,8 @@ pub fn run(a: ExportArgs) -> CliResult {
         FabricMm::Object { width, height } => (width, height),
         FabricMm::Pair([w, h]) => (w, h),
     });
-    let cfg = a.machine.config(fabric, &a.out)?;
+    let limits = plan.params.and_then(|p| p.limits);
+    let cfg = a.machine.config(fabric, limits, &a.out)?;
     let out = export(&plan.needle_events, format, &cfg).map_err(|e| export_error(e, "PLAN"))?;
     write_output("--out", &a.out, &out.bytes)?;
     print_report(&a.out, format, &out.report);

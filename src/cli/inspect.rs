@@ -17,17 +17,17 @@ pub struct InspectArgs {
     /// Also render the stitches to this PNG file.
     #[arg(long)]
     pub render: Option<PathBuf>,
-    /// Pixels per millimetre of the rendering.
-    #[arg(long, default_value_t = 10.0)]
-    pub px_per_mm: f64,
+    /// Pixels per millimetre of the rendering (with --render; default 10).
+    #[arg(long, allow_negative_numbers = true)]
+    pub px_per_mm: Option<f64>,
     /// Print the statistics as JSON.
     #[arg(long)]
     pub json: bool,
     /// Jumps in a row that the machine reads as a trim.
-    #[arg(long, default_value_t = 3)]
-    pub trim_jumps: usize,
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub trim_jumps: u32,
     /// Hoop to check the design against, WIDTHxHEIGHT in mm.
-    #[arg(long, default_value = "100x100")]
+    #[arg(long, default_value = "100x100", allow_hyphen_values = true)]
     pub hoop: String,
 }
 
@@ -45,11 +45,16 @@ pub fn parse_hoop(arg: &str, s: &str) -> Result<(f64, f64), CliError> {
     Ok((w, h))
 }
 
+/// Pixels per millimetre of `--render` unless `--px-per-mm` says.
+const DEFAULT_PX_PER_MM: f64 = 10.0;
+
 pub fn run(a: InspectArgs) -> CliResult {
-    if !(1..=100).contains(&a.trim_jumps) {
+    // The parser holds it to 1..=100.
+    let trim_jumps = a.trim_jumps as usize;
+    if a.px_per_mm.is_some() && a.render.is_none() {
         return Err(CliError::new(
-            "--trim-jumps",
-            format!("{} is outside 1..=100", a.trim_jumps),
+            "--px-per-mm",
+            "only applies to the picture of --render; give --render FILE.png or leave it out",
         ));
     }
     let (hoop_width_mm, hoop_height_mm) = parse_hoop("--hoop", &a.hoop)?;
@@ -61,8 +66,8 @@ pub fn run(a: InspectArgs) -> CliResult {
     limits.validate().map_err(|e| CliError::new("--hoop", e))?;
     let bytes = read_input("FILE", &a.file)?;
     let design = dst::read(&bytes).map_err(|e| CliError::new("FILE", e))?;
-    let machine = design.machine_events(a.trim_jumps);
-    let mut report = safety::report(&machine, &limits, a.trim_jumps);
+    let machine = design.machine_events(trim_jumps);
+    let mut report = safety::report(&machine, &limits, trim_jumps);
     // Size and hoop are the frame's travel, jumps and all (the events
     // collapse a run of jump records to its end).
     if let Some(travel) = design.travel_bounds() {
@@ -71,9 +76,9 @@ pub fn run(a: InspectArgs) -> CliResult {
     let counts = design.record_counts();
     let findings = design.header_findings();
     if let Some(png) = &a.render {
-        let events = design.needle_events(a.trim_jumps);
+        let events = design.needle_events(trim_jumps);
         let cfg = render::RenderConfig {
-            px_per_mm: a.px_per_mm,
+            px_per_mm: a.px_per_mm.unwrap_or(DEFAULT_PX_PER_MM),
             ..Default::default()
         };
         let bytes = render::render_png(&events, &cfg).map_err(|e| match e {

@@ -13,7 +13,8 @@ pub enum MapsCommand {
         /// circles-tangent, circles-normal
         name: String,
         /// Side of the square image in pixels.
-        #[arg(long, default_value_t = 256)]
+        #[arg(long, default_value_t = 256, allow_negative_numbers = true,
+              value_parser = clap::value_parser!(u32).range(1..=anistitch::maps::examples::MAX_SIZE_PX as i64))]
         size: u32,
         /// Output PNG file.
         #[arg(long)]

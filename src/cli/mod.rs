@@ -203,6 +203,47 @@ pub const MAX_INPUT_BYTES: u64 = 256 * 1024 * 1024;
 
 /// Read a whole input file, naming `arg` on failure.
 pub fn read_input(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
+    let bytes = read_input_unnoted(arg, path)?;
+    note_input(arg, path);
+    Ok(bytes)
+}
+
+/// The regular files this process read as inputs, with their argument: an
+/// output must not replace one (`plan --density d.png --preview d.png`
+/// destroyed the map the user gave). A CLI process runs one command, so a
+/// process-wide list is the command's.
+static INPUTS: std::sync::Mutex<Vec<(String, PathBuf)>> = std::sync::Mutex::new(Vec::new());
+
+/// Remember `path` as an input of `arg` (only a regular file: a device or
+/// pipe may be read and written alike).
+pub fn note_input(arg: &str, path: &Path) {
+    if std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        let id = file_identity(path);
+        INPUTS.lock().expect("lock").push((arg.to_string(), id));
+    }
+}
+
+/// Refuse an output that names an input file of this command.
+fn check_not_input(arg: &str, path: &Path) -> CliResult {
+    if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return Ok(());
+    }
+    let id = file_identity(path);
+    if let Some((input, _)) = INPUTS.lock().expect("lock").iter().find(|(_, p)| *p == id) {
+        return Err(CliError::new(
+            arg,
+            format!(
+                "{} is the {input} input; writing it would destroy it, so give the output its own file",
+                path.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// [`read_input`] of a file the command will itself replace (a run's own
+/// checkpoint on `--resume`).
+pub fn read_input_unnoted(arg: &str, path: &Path) -> Result<Vec<u8>, CliError> {
     let meta = std::fs::metadata(path)
         .map_err(|e| CliError::new(arg, format!("cannot read {}: {e}", path.display())))?;
     if !meta.is_file() {
@@ -243,6 +284,7 @@ pub fn check_outputs(outputs: &[(&str, Option<&Path>)]) -> CliResult {
     for &(arg, path) in outputs {
         let Some(path) = path else { continue };
         check_writable(arg, path)?;
+        check_not_input(arg, path)?;
         if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
             continue;
         }
@@ -302,6 +344,7 @@ pub fn check_writable(arg: &str, path: &Path) -> CliResult {
 
 /// Write an output file, naming `arg` on failure.
 pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
+    check_not_input(arg, path)?;
     let fail =
         |e: std::io::Error| CliError::new(arg, format!("cannot write {}: {e}", path.display()));
     // A device or pipe (/dev/stdout, a FIFO) is written as it is: renaming

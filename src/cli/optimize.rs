@@ -15,7 +15,7 @@ use anistitch::design::{
 };
 use clap::{Args, ValueEnum};
 
-use super::{CliError, CliResult, progress_bar, read_input, write_output};
+use super::{CliError, CliResult, progress_bar, read_input, read_input_unnoted, write_output};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum MethodArg {
@@ -36,7 +36,8 @@ pub struct OptimizeArgs {
     #[arg(long, value_enum, default_value = "cmaes")]
     method: MethodArg,
     /// CMA-ES generations or L-BFGS iterations.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u32).range(1..=anistitch::design::optimize::MAX_GENERATIONS as i64))]
     generations: u32,
     /// CMA-ES population λ (default 4 + ⌊3 ln n⌋).
     #[arg(long)]
@@ -114,7 +115,8 @@ pub fn run(a: OptimizeArgs) -> CliResult {
     let problem = DesignProblem::new(scenario).map_err(|e| CliError::new("--scenario", e))?;
     let resume = match &a.resume {
         Some(dir) => {
-            let bytes = read_input("--resume", &dir.join("checkpoint.json"))?;
+            // The run goes on writing its checkpoint there.
+            let bytes = read_input_unnoted("--resume", &dir.join("checkpoint.json"))?;
             Some(
                 serde_json::from_slice::<Checkpoint>(&bytes)
                     .map_err(|e| CliError::new("--resume", format!("checkpoint.json: {e}")))?,

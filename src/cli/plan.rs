@@ -62,7 +62,7 @@ pub struct PlanArgs {
     #[arg(long)]
     boundaries: Option<PathBuf>,
     /// Fabric size in mm, WIDTHxHEIGHT.
-    #[arg(long, default_value = "100x100")]
+    #[arg(long, default_value = "100x100", allow_hyphen_values = true)]
     fabric_mm: String,
     /// Longest stitch in mm.
     #[arg(long, allow_negative_numbers = true)]
@@ -71,7 +71,7 @@ pub struct PlanArgs {
     #[arg(long, allow_negative_numbers = true)]
     min_stitch: Option<f64>,
     /// Most penetrations within the hole radius of one point.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=1000))]
     max_penetrations: Option<u32>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -101,6 +101,8 @@ pub fn plan_error(e: PlanError) -> CliError {
             "omega" => "--omega",
             "target_scr" => "--target-scr",
             "omega_from_blue" => "--omega-from-blue",
+            "alpha" => "--alpha",
+            "beta" => "--beta",
             "points" => "--points",
             "fabric_mm" => "--fabric-mm",
             _ => "--params",
@@ -262,6 +264,29 @@ pub fn run(a: PlanArgs) -> CliResult {
             "--reversed-map",
             "needs --direction (the map to reverse)",
         ));
+    }
+    // As `export` refuses it: a machine reads a file by its extension.
+    if let Some(p) = &a.dst
+        && let Some(named) = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .and_then(|e| e.parse::<Format>().ok())
+        && named != Format::Dst
+    {
+        return Err(CliError::new(
+            "--dst",
+            format!(
+                "{} names a .{} file, but --dst writes DST; end it in .dst (or write other formats with `anistitch export`)",
+                p.display(),
+                named.extension()
+            ),
+        ));
+    }
+    // Inputs read below are known to the output check now.
+    for (arg, p) in [("--points-csv", &a.points_csv), ("--density", &a.density)] {
+        if let Some(p) = p {
+            super::note_input(arg, p);
+        }
     }
     check_outputs(&[
         ("--out", Some(&a.out)),

@@ -52,9 +52,10 @@ pub struct SampleArgs {
     /// Dither: raster scan instead of serpentine.
     #[arg(long)]
     raster: bool,
-    /// Pixel size of built-in example maps.
-    #[arg(long, allow_hyphen_values = true, default_value = "256")]
-    example_px: String,
+    /// Pixel size of built-in example maps (with `--density example:NAME`;
+    /// default 256).
+    #[arg(long, allow_hyphen_values = true)]
+    example_px: Option<String>,
 }
 
 /// Numbers are parsed here rather than by clap so that a bad value is one
@@ -76,7 +77,19 @@ pub fn run(a: SampleArgs) -> CliResult {
         None => SampleConfig::default().max_iterations,
     };
     let supersampling: u32 = number("--supersampling", &a.supersampling)?;
-    let example_px: u32 = number("--example-px", &a.example_px)?;
+    let example_px: u32 = match &a.example_px {
+        Some(v) if !a.density.starts_with("example:") => {
+            return Err(CliError::new(
+                "--example-px",
+                format!(
+                    "`{v}` only sizes a built-in map (--density example:NAME); {} is a file",
+                    a.density
+                ),
+            ));
+        }
+        Some(v) => number("--example-px", v)?,
+        None => 256,
+    };
     let method: SamplingMethod = a.method.parse().map_err(|e| CliError::new("--method", e))?;
     // An option the chosen method does not read is refused, not ignored
     // (the run would silently be the one without it).

@@ -56,7 +56,8 @@ pub struct ServeArgs {
     /// Most sample points per plan.
     #[arg(long, default_value_t = 100_000)]
     max_points: usize,
-    /// CPU seconds a plan may take before it is cancelled.
+    /// Seconds a plan may run before it is cancelled (and wait for a CPU
+    /// slot before it is refused with 503).
     #[arg(long, default_value_t = 30.0)]
     plan_timeout_s: f64,
     /// Plans running at once (default: the number of cores).
@@ -98,18 +99,47 @@ fn config(a: &ServeArgs) -> Result<ServiceConfig, CliError> {
             format!("{} is outside 1..=4096", a.max_body_mib),
         ));
     }
+    // Zero would refuse every PNG or every plan while /readyz says ready.
+    if a.max_image_alloc_mib == 0 || a.max_image_alloc_mib > 1 << 20 {
+        return Err(CliError::new(
+            "--max-image-alloc-mib",
+            format!("{} is outside 1..=1048576", a.max_image_alloc_mib),
+        ));
+    }
+    if a.store_max_mib == 0 || a.store_max_mib > 1 << 30 {
+        return Err(CliError::new(
+            "--store-max-mib",
+            format!("{} is outside 1..=1073741824", a.store_max_mib),
+        ));
+    }
     if a.max_image_px == 0 || a.max_image_px > 65_535 {
         return Err(CliError::new(
             "--max-image-px",
             format!("{} is outside 1..=65535", a.max_image_px),
         ));
     }
-    let mut keys = a
-        .api_keys
-        .iter()
-        .filter(|k| !k.is_empty())
-        .cloned()
-        .collect::<Vec<_>>();
+    // Keys named by where they came from, and a source that was given but
+    // holds no key refused: silently serving /v1 open to an operator who
+    // asked for keys is the worst reading of a typo.
+    const KEYS_ARG: &str = "--api-keys (or ANISTITCH_API_KEYS)";
+    let mut keys = Vec::new();
+    if !a.api_keys.is_empty() {
+        for k in a.api_keys.iter().map(|k| k.trim()) {
+            if k.is_empty() {
+                continue;
+            }
+            if let Some(problem) = api::auth::key_problem(k) {
+                return Err(CliError::new(KEYS_ARG, problem));
+            }
+            keys.push(k.to_string());
+        }
+        if keys.is_empty() {
+            return Err(CliError::new(
+                KEYS_ARG,
+                "no key given (only empty items); give at least one key, or leave it unset to serve /v1 without keys",
+            ));
+        }
+    }
     if let Some(path) = &a.api_keys_file {
         let text = std::fs::read_to_string(path).map_err(|e| {
             CliError::new(
@@ -117,7 +147,18 @@ fn config(a: &ServeArgs) -> Result<ServiceConfig, CliError> {
                 format!("cannot read {}: {e}", path.display()),
             )
         })?;
-        keys.extend(api::auth::parse_key_file(&text));
+        let from_file = api::auth::parse_key_file(&text)
+            .map_err(|e| CliError::new("--api-keys-file", format!("{}: {e}", path.display())))?;
+        if from_file.is_empty() {
+            return Err(CliError::new(
+                "--api-keys-file",
+                format!(
+                    "{} holds no key (only blank or # lines); put one key per line, or leave the option out to serve /v1 without keys",
+                    path.display()
+                ),
+            ));
+        }
+        keys.extend(from_file);
     }
     let cfg = ServiceConfig {
         bind: a.bind,
@@ -159,7 +200,7 @@ fn config(a: &ServeArgs) -> Result<ServiceConfig, CliError> {
             "max_points" => "--max-points",
             "cpu_slots" => "--cpu-slots",
             "cpu_queue" => "--cpu-queue",
-            "api_keys" => "ANISTITCH_API_KEYS",
+            "api_keys" => KEYS_ARG,
             "cors_origin" => "--cors-origin",
             _ => "serve",
         };
@@ -235,7 +276,17 @@ pub fn run(a: ServeArgs) -> CliResult {
         // One machine-readable line on stdout, for scripts that bind port 0.
         println!("listening on http://{addr}");
         let _ = std::io::stdout().flush();
-        tracing::info!(%addr, data = %cfg.data_dir.display(), "listening");
+        tracing::info!(
+            %addr,
+            data = %cfg.data_dir.display(),
+            api_keys = cfg.api_keys.len(),
+            "listening; {}",
+            if cfg.api_keys.is_empty() {
+                "/v1 needs no API key"
+            } else {
+                "/v1 needs an API key"
+            }
+        );
         api::serve(listener, state, shutdown_signal())
             .await
             .map_err(|e| CliError::new("serve", e))

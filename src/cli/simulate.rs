@@ -136,6 +136,22 @@ pub fn run(a: SimulateArgs) -> CliResult {
             ),
         )
     })?;
+    // Without a density map there is no embroidery: every spring is k_base,
+    // and these would be silently ignored.
+    if density.is_none() {
+        let unused = [
+            ("--direction", a.direction.is_some()),
+            ("--omega", a.omega.is_some()),
+            ("--k-map", a.k_map.is_some()),
+            ("--stiffness", matches!(a.stiffness, StiffnessArg::Thesis)),
+        ];
+        if let Some(&(arg, _)) = unused.iter().find(|(_, given)| *given) {
+            return Err(CliError::new(
+                arg,
+                "has no effect without --density (no embroidery: every spring is --k-base); give a density map or leave it out",
+            ));
+        }
+    }
     let mut cloth = ClothSpec {
         lattice,
         ..ClothSpec::default()

@@ -392,6 +392,15 @@ impl JobDb {
         )
     }
 
+    /// Free an idempotency key held by job `id` (one past its TTL: its
+    /// key must not replay a job that answers 404).
+    pub async fn release_idempotency_key(&self, key: &str, id: &str) -> Result<(), JobError> {
+        let q = "UPDATE anistitch_jobs SET idempotency_key = NULL \
+                 WHERE idempotency_key = $1 AND id = $2";
+        on_pool!(self, p => { sqlx::query(q).bind(key).bind(id).execute(p).await?; });
+        Ok(())
+    }
+
     pub async fn get(&self, id: &str) -> Result<Option<JobRecord>, JobError> {
         let q = format!("SELECT {COLS} FROM anistitch_jobs WHERE id = $1");
         let raw: Option<RawJob> = on_pool!(self, p => sqlx::query_as(sqlx::AssertSqlSafe(q)).bind(id).fetch_optional(p).await?);

@@ -368,18 +368,21 @@ impl JobSystem {
         let Some((id, stored)) = self.inner.db.find_idempotency_key(key).await? else {
             return Ok(None);
         };
+        // A job past its TTL is gone (404) even before the sweep deletes
+        // it, and so is its claim on the key: the request makes a new job.
+        let job = match self.inner.db.get(&id).await? {
+            Some(j) if !expired(&j, now_ms()) => j,
+            _ => {
+                self.inner.db.release_idempotency_key(key, &id).await?;
+                return Ok(None);
+            }
+        };
         if stored != fingerprint {
             return Err(JobError::IdempotencyMismatch {
                 key: key.to_string(),
                 job_id: id,
             });
         }
-        let job = self
-            .inner
-            .db
-            .get(&id)
-            .await?
-            .ok_or_else(|| JobError::NotFound(id.clone()))?;
         Ok(Some(Submitted {
             job,
             created: false,
@@ -658,7 +661,15 @@ impl JobSystem {
                     continue;
                 }
             }
-            let current = latest.lock().expect("lock").clone();
+            // The run's time counts whether or not the runner reported
+            // lately (a plan reports only at its start and end): a run
+            // killed in between must still have spent its share of the
+            // deadline's budget.
+            let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
+            let current = latest.lock().expect("lock").clone().map(|mut p| {
+                p.elapsed_ms = p.elapsed_ms.max(ran_ms);
+                p
+            });
             let write = current.is_some()
                 && current != last_written
                 && last_write.elapsed() >= cfg.progress_interval;
@@ -682,8 +693,6 @@ impl JobSystem {
                         stop = Stop::Canceled;
                         cancel.store(true, Ordering::Relaxed);
                     }
-                    let ran_ms =
-                        base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
                     if stop == Stop::None && ran_ms >= budget_ms {
                         stop = Stop::Deadline;
                         cancel.store(true, Ordering::Relaxed);
@@ -712,7 +721,11 @@ impl JobSystem {
                 None => Stop::LostLease,
             };
         }
-        let progress = latest.lock().expect("lock").clone();
+        let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
+        let progress = latest.lock().expect("lock").clone().map(|mut p| {
+            p.elapsed_ms = p.elapsed_ms.max(ran_ms);
+            p
+        });
         let outcome = match outcome {
             Ok(Ok(r)) => r,
             Ok(Err(panic)) => {

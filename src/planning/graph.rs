@@ -10,9 +10,11 @@
 //! longest stitch that crosses no boundary is a stitch; any other is a
 //! jump (the walk trims it). This module plans nothing.
 
+use super::PlanningError;
 use super::boundary::Boundaries;
 use super::spatial::Grid;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Symmetric adjacency in CSR form (neighbour lists sorted by index).
 #[derive(Debug, Clone)]
@@ -53,20 +55,27 @@ pub struct Bridge {
 
 /// The `k` nearest neighbours of every point within `radius`, made
 /// symmetric (j is i's neighbour iff i is j's), without boundary-crossing
-/// pairs.
+/// pairs. Stops with [`PlanningError::Cancelled`] soon after `cancel` is
+/// raised: with a large radius and `k` this is the longest step of a plan
+/// (100 000 points with k = 256 take seconds), and a plan's deadline must
+/// end it.
 pub fn neighbours(
     points: &[[f64; 2]],
     grid: &Grid,
     radius: f64,
     k: usize,
     boundaries: &Boundaries,
-) -> Neighbours {
+    cancel: &AtomicBool,
+) -> Result<Neighbours, PlanningError> {
     let n = points.len();
     // Both directions of every kept pair, then bucketed by source (one
     // flat array, not a growing list per point), sorted and deduplicated.
     let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(2 * n * k.min(64));
     let mut buf = Vec::new();
     for i in 0..n {
+        if i.is_multiple_of(256) && cancel.load(Ordering::Relaxed) {
+            return Err(PlanningError::Cancelled);
+        }
         grid.knn_within(points, i, k, radius, &mut buf);
         for &(j, _) in &buf {
             if !boundaries.is_empty() && boundaries.blocks(points[i], points[j as usize]) {
@@ -104,7 +113,7 @@ pub fn neighbours(
         }
         start.push(adj.len() as u32);
     }
-    Neighbours { start, adj }
+    Ok(Neighbours { start, adj })
 }
 
 /// Union–find with path halving and union by size.
@@ -265,6 +274,18 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_raised_cancel_flag_stops_the_neighbour_search() {
+        let pts: Vec<[f64; 2]> = (0..2000)
+            .map(|k| [(k % 50) as f64, (k / 50) as f64])
+            .collect();
+        let g = Grid::new(&pts, 2.0);
+        let none = Boundaries::default();
+        let r = neighbours(&pts, &g, 100.0, 256, &none, &AtomicBool::new(true));
+        assert!(matches!(r, Err(PlanningError::Cancelled)), "{r:?}");
+        assert!(neighbours(&pts, &g, 1.5, 8, &none, &AtomicBool::new(false)).is_ok());
+    }
+
+    #[test]
     fn clusters_are_bridged_by_their_closest_pair() {
         // Two clusters 8 mm apart (radius 2): one stitch bridge between the
         // facing points; a third cluster 20 mm away: a jump.
@@ -275,7 +296,15 @@ mod tests {
             pts.push([40.0 + k as f64, 0.0]);
         }
         let g = Grid::new(&pts, 2.0);
-        let nb = neighbours(&pts, &g, 2.0, 8, &Boundaries::default());
+        let nb = neighbours(
+            &pts,
+            &g,
+            2.0,
+            8,
+            &Boundaries::default(),
+            &AtomicBool::new(false),
+        )
+        .unwrap();
         let br = bridges(&pts, &nb, &Boundaries::default(), 12.1);
         assert_eq!(br.len(), 2);
         let facing = |b: &Bridge, x: f64, y: f64| {
@@ -298,7 +327,15 @@ mod tests {
             .map(|k| [(k % 20) as f64 * 0.7, (k / 20) as f64 * 0.9])
             .collect();
         let g = Grid::new(&pts, 2.0);
-        let nb = neighbours(&pts, &g, 3.0, 6, &Boundaries::default());
+        let nb = neighbours(
+            &pts,
+            &g,
+            3.0,
+            6,
+            &Boundaries::default(),
+            &AtomicBool::new(false),
+        )
+        .unwrap();
         for i in 0..pts.len() {
             assert!(nb.of(i).len() >= 6);
             for &j in nb.of(i) {

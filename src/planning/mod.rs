@@ -311,7 +311,8 @@ pub fn plan_stitches(
         cfg.radius_mm,
         cfg.max_neighbours,
         &boundaries,
-    );
+        cancel,
+    )?;
     let bridges = graph::bridges(points, &nb, &boundaries, cfg.limits.max_stitch_mm);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let start = rng.random_range(0..n);

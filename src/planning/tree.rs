@@ -808,7 +808,8 @@ mod tests {
             Boundaries::default()
         };
         let grid = spatial::Grid::new(&points, 2.0);
-        let nb = graph::neighbours(&points, &grid, radius, k, &bounds);
+        let nb =
+            graph::neighbours(&points, &grid, radius, k, &bounds, &AtomicBool::new(false)).unwrap();
         let bridges = graph::bridges(&points, &nb, &bounds, 12.1);
         let cost = CostModel {
             kind: CostKind::Thesis,
@@ -1074,7 +1075,15 @@ mod tests {
             // binds), on the pipeline's own candidate graph.
             let grid = spatial::Grid::new(&points, 2.0);
             let none = Boundaries::default();
-            let nb = graph::neighbours(&points, &grid, cfg.radius_mm, cfg.max_neighbours, &none);
+            let nb = graph::neighbours(
+                &points,
+                &grid,
+                cfg.radius_mm,
+                cfg.max_neighbours,
+                &none,
+                &AtomicBool::new(false),
+            )
+            .unwrap();
             let bridges = graph::bridges(&points, &nb, &none, cfg.limits.max_stitch_mm);
             let mut bridge_adj = vec![Vec::new(); n];
             for b in &bridges {

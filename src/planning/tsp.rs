@@ -443,7 +443,7 @@ fn local_search(
         let a = a as usize;
         queued[a] = false;
         steps += 1;
-        if steps.is_multiple_of(2048) && cancel.load(Ordering::Relaxed) {
+        if steps.is_multiple_of(256) && cancel.load(Ordering::Relaxed) {
             return Err(PlanningError::Cancelled);
         }
         let mut improved = false;
@@ -604,8 +604,11 @@ fn iterated(
     let mut buf = Vec::new();
     let (mut moves, mut kept, mut change) = (0usize, 0usize, 0.0);
     tour.logging = true;
-    for k in 0..kicks {
-        if k.is_multiple_of(256) && cancel.load(Ordering::Relaxed) {
+    // Every kick asks: one costs microseconds on an open sheet but up to
+    // milliseconds along boundaries, and a plan's deadline must end the
+    // search promptly (it ran on for seconds when asked every 256).
+    for _ in 0..kicks {
+        if cancel.load(Ordering::Relaxed) {
             tour.logging = false;
             tour.log.clear();
             return Err(PlanningError::Cancelled);
@@ -938,7 +941,9 @@ mod tests {
         let n = pts.len();
         let grid = Grid::new(pts, 2.0);
         let none = Boundaries::default();
-        let nb = super::super::graph::neighbours(pts, &grid, 1e3, n, &none);
+        let nb =
+            super::super::graph::neighbours(pts, &grid, 1e3, n, &none, &AtomicBool::new(false))
+                .unwrap();
         let near = near_lists(pts, &grid, n, 1e3, &none);
         let cm = model(kind, n, 0.3);
         plan_tsp(
@@ -1024,7 +1029,9 @@ mod tests {
             .collect();
         let grid = Grid::new(&pts, 2.0);
         let none = Boundaries::default();
-        let nb = super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none);
+        let nb =
+            super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none, &AtomicBool::new(false))
+                .unwrap();
         let near = near_lists(&pts, &grid, 10, 20.0, &none);
         let cm = model(CostKind::Length, n, 0.0);
         let out = plan_tsp(
@@ -1137,7 +1144,9 @@ mod tests {
         let n = pts.len();
         let grid = Grid::new(&pts, 2.0);
         let none = Boundaries::default();
-        let nb = super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none);
+        let nb =
+            super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none, &AtomicBool::new(false))
+                .unwrap();
         let near = near_lists(&pts, &grid, 10, 20.0, &none);
         for kind in [CostKind::Length, CostKind::Thesis] {
             let cm = model(kind, n, 0.4);
@@ -1173,7 +1182,9 @@ mod tests {
         let pts = random(n, 11, side);
         let grid = Grid::new(&pts, 2.0);
         let none = Boundaries::default();
-        let nb = super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none);
+        let nb =
+            super::super::graph::neighbours(&pts, &grid, 5.0, 16, &none, &AtomicBool::new(false))
+                .unwrap();
         let near = near_lists(&pts, &grid, 10, 5.0 * 4.0, &none);
         let cm = model(CostKind::Length, n, 0.0);
         let inp = TspInput {

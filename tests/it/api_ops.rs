@@ -120,6 +120,26 @@ async fn cors_allows_configured_origins_only() {
     );
     let r = pre("https://evil.example").await.unwrap();
     assert!(!r.headers().contains_key("access-control-allow-origin"));
+    // The request headers the jobs API reads may be sent from a page.
+    let r = app
+        .client
+        .request(reqwest::Method::OPTIONS, app.url("/v1/jobs"))
+        .header("origin", "https://studio.example")
+        .header("access-control-request-method", "POST")
+        .header(
+            "access-control-request-headers",
+            "idempotency-key,last-event-id,content-type",
+        )
+        .send()
+        .await
+        .unwrap();
+    let allowed = r.headers()["access-control-allow-headers"]
+        .to_str()
+        .unwrap()
+        .to_lowercase();
+    for h in ["idempotency-key", "last-event-id", "content-type"] {
+        assert!(allowed.contains(h), "{h}: {allowed}");
+    }
     let r = app
         .client
         .get(app.url("/v1/examples"))
@@ -255,12 +275,46 @@ fn bad_serve_flags_exit_2() {
         &["serve", "--plan-timeout-s", "NaN"],
         "--plan-timeout-s",
     );
+    let e = crate::support::cli_err(dir.path(), &["serve", "--api-keys", "short"], "--api-keys");
+    assert!(e.contains("a key of 5 characters is too short"), "{e}");
+    // Keys asked for but none given: refused, not served open.
+    crate::support::cli_err(dir.path(), &["serve", "--api-keys", ","], "--api-keys");
+    std::fs::write(dir.path().join("keys0"), b"# only a comment\n\n").unwrap();
     crate::support::cli_err(
         dir.path(),
-        &["serve", "--api-keys", "short"],
-        "ANISTITCH_API_KEYS",
+        &["serve", "--api-keys-file", "keys0"],
+        "--api-keys-file",
+    );
+    std::fs::write(
+        dir.path().join("keys1"),
+        b"0123456789abcdef # prod\nshort\n",
+    )
+    .unwrap();
+    let e = crate::support::cli_err(
+        dir.path(),
+        &["serve", "--api-keys-file", "keys1"],
+        "--api-keys-file",
+    );
+    assert!(e.contains("line 2"), "{e}");
+    crate::support::cli_err(
+        dir.path(),
+        &["serve", "--store-max-mib", "0"],
+        "--store-max-mib",
+    );
+    crate::support::cli_err(
+        dir.path(),
+        &["serve", "--max-image-alloc-mib", "0"],
+        "--max-image-alloc-mib",
     );
     crate::support::cli_err(dir.path(), &["serve", "--bind", "nowhere"], "--bind");
+    // An origin with a path never matches a browser's Origin header.
+    for bad in ["http://a.example/", "not a url"] {
+        crate::support::cli_err(
+            dir.path(),
+            &["serve", "--cors-origin", bad],
+            "--cors-origin",
+        );
+    }
     // A store that cannot open is blamed on where it lives: the database
     // when one is given (nothing listens on port 1), the data directory
     // otherwise (here a file).

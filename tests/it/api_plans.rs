@@ -230,6 +230,50 @@ async fn a_key_given_twice_is_422_naming_the_key_and_the_rule() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_name_field_of_the_wrong_type_is_422_listing_the_names() {
+    // Valid JSON with null, a number or an array where a planner, sampler
+    // or cost name belongs: the field and the names it takes, never
+    // "malformed JSON" about the body.
+    let app = spawn_app(|_| {}).await;
+    for (value, field, names) in [
+        ("null", "planner", ["tree", "tsp"].as_slice()),
+        ("5", "planner", &["tree", "tsp"]),
+        ("[]", "sampling", &["dither", "stratified", "cvt"]),
+        ("{}", "cost", &["thesis", "length"]),
+    ] {
+        let raw =
+            format!(r#"{{"density_example":"flat","params":{{"points":200,"{field}":{value}}}}}"#);
+        let r = app
+            .client
+            .post(app.url("/v1/plans"))
+            .header("content-type", "application/json")
+            .body(raw.clone())
+            .send()
+            .await
+            .unwrap();
+        let want = format!("params.{field}");
+        let p = invalid(r, &want).await;
+        let limit = p["limit"].as_str().unwrap_or_default();
+        for name in names {
+            assert!(limit.contains(&format!("`{name}`")), "{raw}: {p}");
+        }
+        // The multipart params part answers the same.
+        let form = Form::new()
+            .part("density", part(png("flat", 32), "image/png"))
+            .part(
+                "params",
+                Part::text(format!(r#"{{"points":200,"{field}":{value}}}"#))
+                    .mime_str("application/json")
+                    .unwrap(),
+            );
+        let p = invalid(post_form(&app, form).await, &want).await;
+        assert_eq!(p["limit"].as_str(), Some(limit), "{p}");
+    }
+    still_up(&app).await;
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn nan_and_infinite_numbers_are_422_naming_the_field() {
     let app = spawn_app(|_| {}).await;
     // JSON has no NaN: a client sends a string, or an overflowing literal.

@@ -127,7 +127,11 @@ fn simulate_bad_input_exits_2() {
     cli_err(dir.path(), &with(&["--lattice", "10000"]), "--lattice");
     cli_err(dir.path(), &with(&["--k-base", "NaN"]), "--k-base");
     cli_err(dir.path(), &with(&["--k-base=-5"]), "--k-base");
-    cli_err(dir.path(), &with(&["--omega", "2"]), "--omega");
+    cli_err(
+        dir.path(),
+        &with(&["--density", "d.png", "--omega", "2"]),
+        "--omega",
+    );
     // A negative value after a space is a value to refuse with its limit,
     // not an unknown flag `-0`.
     // Each names the limit it broke, a negative lattice included.
@@ -137,7 +141,7 @@ fn simulate_bad_input_exits_2() {
         ("--k-base", "0", "> 0"),
         ("--lattice", "-5", "2..=300"),
     ] {
-        let e = cli_err(dir.path(), &with(&[arg, v]), arg);
+        let e = cli_err(dir.path(), &with(&["--density", "d.png", arg, v]), arg);
         assert!(!e.contains("unexpected argument"), "{e}");
         assert!(e.contains(limit), "{arg} {v}: no limit {limit} in: {e}");
         assert_eq!(e.trim().lines().count(), 1, "{e}");
@@ -181,6 +185,17 @@ fn simulate_bad_input_exits_2() {
     );
     assert!(e.contains("--out"), "{e}");
     assert!(!dir.path().join("same.json").exists());
+    // What only acts on embroidery is refused without a density map, not
+    // ignored.
+    for extra in [
+        ["--direction", "n.png"],
+        ["--omega", "0.5"],
+        ["--k-map", "50"],
+        ["--stiffness", "thesis"],
+    ] {
+        let e = cli_err(dir.path(), &with(&extra), extra[0]);
+        assert!(e.contains("without --density"), "{e}");
+    }
     // Maps of the wrong kind.
     cli_err(dir.path(), &with(&["--direction", "d.png"]), "--direction");
     cli_err(dir.path(), &with(&["--density", "n.png"]), "--density");

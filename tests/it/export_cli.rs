@@ -110,6 +110,303 @@ fn export_refuses_a_plan_that_breaks_a_limit_unless_overridden() {
 }
 
 #[test]
+fn export_keeps_the_limits_the_plan_was_made_for_and_flags_override_them() {
+    let dir = scratch();
+    let d = dir.path();
+    // The limits of the plan (params.limits) are what export checks by
+    // default: a plan made for 1 mm stitches in a 30 mm hoop...
+    let mut plan = small_plan();
+    plan["params"] = serde_json::json!({"limits": {
+        "min_stitch_mm": 1.0, "hoop_width_mm": 30.0, "hoop_height_mm": 30.0
+    }});
+    let p = plan_json(d, "limited.json", &plan);
+    // ...is too wide for its own 30 mm hoop (58.5 mm of stitches), which
+    // the default 100 mm hoop would have let through.
+    let e = cli_err(d, &["export", &p, "--out", "a.dst"], "--hoop");
+    assert!(e.contains("hoop_width_mm"), "{e}");
+    // A flag overrides the plan's value; the plan's min stitch (1 mm)
+    // still holds then, and the 1.5 mm stitches keep it.
+    let out = cli_ok(d, &["export", &p, "--out", "a.dst", "--hoop", "100x100"]);
+    assert!(out.contains("60 stitches"), "{out}");
+    // A plan for short stitches is not judged by the default 0.5 mm.
+    let mut fine = small_plan();
+    fine["needle_events"]
+        .as_array_mut()
+        .unwrap()
+        .push(serde_json::json!({"kind": "stitch", "x": 58.3, "y": 60.0}));
+    let plain = plan_json(d, "plain.json", &fine);
+    cli_err(d, &["export", &plain, "--out", "b.dst"], "--min-stitch-mm");
+    fine["params"] = serde_json::json!({"limits": {"min_stitch_mm": 0.1}});
+    let p = plan_json(d, "fine.json", &fine);
+    cli_ok(d, &["export", &p, "--out", "b.dst"]);
+    // And the served or planned bytes are what export writes of the plan:
+    // `plan --dst` with non-default limits, then export of its plan.json.
+    cli_ok(
+        d,
+        &[
+            "maps", "example", "flat", "--size", "64", "--out", "flat.png",
+        ],
+    );
+    cli_ok(
+        d,
+        &[
+            "plan",
+            "--density",
+            "flat.png",
+            "--planner",
+            "tree",
+            "--points",
+            "400",
+            "--fabric-mm",
+            "30x30",
+            "--min-stitch",
+            "0.2",
+            "--max-penetrations",
+            "20",
+            "--out",
+            "made.json",
+            "--dst",
+            "made.dst",
+        ],
+    );
+    cli_ok(
+        d,
+        &[
+            "export",
+            "made.json",
+            "--out",
+            "again.dst",
+            "--label",
+            "made",
+        ],
+    );
+    assert_eq!(
+        std::fs::read(d.join("made.dst")).unwrap(),
+        std::fs::read(d.join("again.dst")).unwrap()
+    );
+}
+
+#[test]
+fn no_command_writes_over_its_own_input() {
+    let dir = scratch();
+    let d = dir.path();
+    cli_ok(
+        d,
+        &["maps", "example", "flat", "--size", "32", "--out", "d.png"],
+    );
+    let map = std::fs::read(d.join("d.png")).unwrap();
+    let plan = plan_json(d, "p.json", &small_plan());
+    let plan_bytes = std::fs::read(d.join(&plan)).unwrap();
+    cli_ok(d, &["export", &plan, "--out", "f.dst"]);
+    let dst = std::fs::read(d.join("f.dst")).unwrap();
+    for (args, arg) in [
+        (
+            vec![
+                "plan",
+                "--density",
+                "d.png",
+                "--planner",
+                "tree",
+                "--points",
+                "50",
+                "--out",
+                "o.json",
+                "--preview",
+                "d.png",
+            ],
+            "--preview",
+        ),
+        (
+            vec![
+                "plan",
+                "--density",
+                "./d.png",
+                "--planner",
+                "tree",
+                "--points",
+                "50",
+                "--out",
+                "d.png",
+            ],
+            "--out",
+        ),
+        (
+            vec![
+                "sample",
+                "--density",
+                "d.png",
+                "--points",
+                "50",
+                "--out",
+                "d.png",
+            ],
+            "--out",
+        ),
+        (
+            vec!["export", "p.json", "--format", "dst", "--out", "p.json"],
+            "--out",
+        ),
+        (vec!["inspect", "f.dst", "--render", "f.dst"], "--render"),
+        (
+            vec![
+                "simulate",
+                "--scenario",
+                "table",
+                "--lattice",
+                "6",
+                "--density",
+                "d.png",
+                "--out",
+                "s.json",
+                "--render",
+                "d.png",
+            ],
+            "--render",
+        ),
+    ] {
+        let e = cli_err(d, &args, arg);
+        assert!(e.contains("input"), "{args:?}: {e}");
+    }
+    assert_eq!(std::fs::read(d.join("d.png")).unwrap(), map);
+    assert_eq!(std::fs::read(d.join("p.json")).unwrap(), plan_bytes);
+    assert_eq!(std::fs::read(d.join("f.dst")).unwrap(), dst);
+    // Nor DST bytes under another format's name.
+    let e = cli_err(
+        d,
+        &[
+            "plan",
+            "--density",
+            "d.png",
+            "--planner",
+            "tree",
+            "--points",
+            "50",
+            "--out",
+            "q.json",
+            "--dst",
+            "q.pes",
+        ],
+        "--dst",
+    );
+    assert!(e.contains(".pes"), "{e}");
+    assert!(!d.join("q.pes").exists() && !d.join("q.json").exists());
+}
+
+#[test]
+fn negative_and_inapplicable_values_name_their_flag_and_limit() {
+    let dir = scratch();
+    let d = dir.path();
+    cli_ok(
+        d,
+        &["maps", "example", "flat", "--size", "32", "--out", "d.png"],
+    );
+    let plan = plan_json(d, "p.json", &small_plan());
+    cli_ok(d, &["export", &plan, "--out", "f.dst"]);
+    for (args, arg, limit) in [
+        (
+            vec!["maps", "example", "flat", "--size", "-1", "--out", "x.png"],
+            "--size",
+            "1..=4096",
+        ),
+        (
+            vec!["export", "p.json", "--out", "x.dst", "--hoop", "-100x100"],
+            "--hoop",
+            "",
+        ),
+        (
+            vec![
+                "export",
+                "p.json",
+                "--out",
+                "x.dst",
+                "--max-penetrations",
+                "-1",
+            ],
+            "--max-penetrations",
+            "1..=1000",
+        ),
+        (vec!["inspect", "f.dst", "--hoop", "-100x100"], "--hoop", ""),
+        (
+            vec!["inspect", "f.dst", "--trim-jumps", "-1"],
+            "--trim-jumps",
+            "1..=100",
+        ),
+        (
+            vec!["inspect", "f.dst", "--px-per-mm", "0"],
+            "--px-per-mm",
+            "--render",
+        ),
+        (
+            vec![
+                "plan",
+                "--density",
+                "d.png",
+                "--planner",
+                "tree",
+                "--points",
+                "50",
+                "--out",
+                "o.json",
+                "--fabric-mm",
+                "-5x10",
+            ],
+            "--fabric-mm",
+            "",
+        ),
+        (
+            vec![
+                "plan",
+                "--density",
+                "d.png",
+                "--planner",
+                "tree",
+                "--points",
+                "50",
+                "--out",
+                "o.json",
+                "--cost",
+                "length",
+                "--omega",
+                "0.5",
+            ],
+            "--omega",
+            "length",
+        ),
+        (
+            vec![
+                "sample",
+                "--density",
+                "d.png",
+                "--points",
+                "50",
+                "--out",
+                "s.csv",
+                "--example-px",
+                "0",
+            ],
+            "--example-px",
+            "example:",
+        ),
+        (
+            vec![
+                "optimize",
+                "--scenario",
+                "table",
+                "--generations=-1",
+                "--out",
+                "run",
+            ],
+            "--generations",
+            "1..=100000",
+        ),
+    ] {
+        let e = cli_err(d, &args, arg);
+        assert!(!e.contains("unexpected argument"), "{args:?}: {e}");
+        assert!(e.contains(limit), "{args:?}: no `{limit}` in {e}");
+    }
+}
+
+#[test]
 fn bad_input_exits_2_with_a_clear_message() {
     let dir = scratch();
     let d = dir.path();
