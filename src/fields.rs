@@ -332,7 +332,21 @@ pub fn range_in(message: &str) -> Option<String> {
 pub fn expected_in(message: &str) -> Option<String> {
     let (_, rest) = message.split_once(", expected ")?;
     let rest = rest.split(" at line ").next().unwrap_or(rest).trim();
-    (!rest.is_empty()).then(|| rest.to_string())
+    if rest.is_empty() {
+        return None;
+    }
+    // serde names primitive targets by their Rust type; a client is told
+    // the range instead.
+    let told = match rest {
+        "usize" | "u64" => "a whole number >= 0",
+        "u32" => "a whole number in 0..=4294967295",
+        "u16" => "a whole number in 0..=65535",
+        "u8" => "a whole number in 0..=255",
+        "isize" | "i64" | "i32" => "a whole number",
+        "f64" | "f32" => "a number",
+        other => other,
+    };
+    Some(told.to_string())
 }
 
 /// The value at `path` (as [`FieldError::path`] writes it: `a.b[2].c`)
@@ -687,7 +701,21 @@ mod tests {
         let e = serde_json::from_str::<u32>("\"x\"")
             .unwrap_err()
             .to_string();
-        assert_eq!(expected_in(&e).as_deref(), Some("u32"), "{e}");
+        assert_eq!(
+            expected_in(&e).as_deref(),
+            Some("a whole number in 0..=4294967295"),
+            "{e}"
+        );
+        let e = serde_json::from_str::<usize>("-1").unwrap_err().to_string();
+        assert_eq!(
+            expected_in(&e).as_deref(),
+            Some("a whole number >= 0"),
+            "{e}"
+        );
+        let e = serde_json::from_str::<f64>("\"x\"")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(expected_in(&e).as_deref(), Some("a number"), "{e}");
         let e = serde_json::from_str::<[u8; 2]>("[1]")
             .unwrap_err()
             .to_string();

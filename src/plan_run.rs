@@ -213,6 +213,23 @@ pub struct RefusedFile {
     pub error: ExportError,
 }
 
+impl RefusedFile {
+    /// Why the file was refused, told as a client of the service or of a
+    /// plan job can act on it. The library's message ends in how its
+    /// callers override the check (`allow_limit_violations`), which the
+    /// service does not offer: a machine file that breaks a limit is never
+    /// served.
+    pub fn advice(&self) -> String {
+        match &self.error {
+            ExportError::Refused { first, more, .. } => format!(
+                "refused: {first}{more}; plan again with limits the design keeps \
+                 (params.limits, or a smaller fabric_mm for the hoop)"
+            ),
+            other => other.to_string(),
+        }
+    }
+}
+
 /// Everything rendered for a plan.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct PlanFiles {

@@ -45,8 +45,9 @@ pub const DEFAULT_SIZE: u32 = 256;
 #[serde(deny_unknown_fields)]
 pub struct SizeQuery {
     /// Side of the square PNG in pixels (default 256, or the server's PNG
-    /// side limit when smaller; at most that limit).
-    #[param(minimum = 1, maximum = 4096)]
+    /// side limit when smaller; at most that limit, `--max-image-px`,
+    /// 2048 by default).
+    #[param(minimum = 1, maximum = 2048)]
     pub size: Option<u32>,
 }
 

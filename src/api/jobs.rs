@@ -327,7 +327,7 @@ impl IntoResponse for JobsApiError {
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "invalid_kind",
                 Some("kind"),
-                None,
+                Some(KINDS_LIMIT.into()),
             ),
             JobError::Invalid { field, limit, .. } => simple(
                 StatusCode::UNPROCESSABLE_ENTITY,
@@ -383,17 +383,24 @@ fn job_response(status: StatusCode, job: &JobRecord, location: bool) -> Response
     res
 }
 
+/// The `limit` of a problem about `kind`.
+const KINDS_LIMIT: &str = "one of optimize, calibrate, plan";
+
 /// Split a JSON request into kind, deadline and the kind's parameters.
 fn parse_request(
     v: serde_json::Value,
 ) -> Result<(JobKind, Option<u64>, serde_json::Value), JobError> {
     let serde_json::Value::Object(mut m) = v else {
-        return Err(JobError::invalid("body", "must be a JSON object"));
+        return Err(JobError::out_of_limit(
+            "body",
+            "a JSON object",
+            "must be a JSON object",
+        ));
     };
     let kind = match m.remove("kind") {
         Some(serde_json::Value::String(s)) => JobKind::parse(&s).ok_or(JobError::UnknownKind(s))?,
         Some(other) => return Err(JobError::UnknownKind(other.to_string())),
-        None => return Err(JobError::invalid("kind", "is required")),
+        None => return Err(JobError::out_of_limit("kind", KINDS_LIMIT, "is required")),
     };
     let deadline = match m.remove("deadline_seconds") {
         None | Some(serde_json::Value::Null) => None,
@@ -541,13 +548,17 @@ pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response,
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
+        .trim()
         .to_ascii_lowercase();
-    let (body, files) = if ct.starts_with("multipart/form-data") {
+    // The media type itself, as `POST /v1/plans` reads it: a prefix match
+    // took `application/jsonfoo` for JSON.
+    let essence = ct.split(';').next().unwrap_or("").trim();
+    let (body, files) = if essence == "multipart/form-data" {
         let mp = Multipart::from_request(req, &s)
             .await
             .map_err(|e| ApiError::bad_request("bad_multipart", None, e.body_text()))?;
         read_multipart(mp, s.config.limits.max_body_bytes).await?
-    } else if ct.starts_with("application/json") {
+    } else if essence == "application/json" || essence.ends_with("+json") {
         let limit = s.config.limits.max_body_bytes;
         let bytes = axum::body::Bytes::from_request(req, &s)
             .await
@@ -779,10 +790,11 @@ pub async fn result(
            ("name" = String, Path, description = "artefact name, e.g. density.png, direction.png, convergence.png, history.json, render-before.png, render-after.png, plan.json, stitches.dst")),
     responses(
         (status = 200, description = "the artefact's bytes", content(
-            ("image/png"), ("application/json"), ("application/octet-stream"))),
+            ("image/png"), ("application/json"), ("application/x-dst"), ("application/octet-stream"))),
         (status = 304, description = "not modified (If-None-Match)"),
         (status = 401, description = "API keys are on and no valid bearer token was sent", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "no such job or artefact", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "the plan stands, but its machine file breaks a machine limit and was not written (`summary.dst_refused` says which)", body = Problem, content_type = "application/problem+json"),
     ),
     security((), ("bearer" = []))
 )]
@@ -791,7 +803,42 @@ pub async fn artefact(
     ApiPath((id, name)): ApiPath<(String, String)>,
     headers: HeaderMap,
 ) -> Result<Response, JobsApiError> {
-    let (ct, bytes) = s.jobs.artefact(&id, &name).await?;
+    let (ct, bytes) = match s.jobs.artefact(&id, &name).await {
+        Ok(found) => found,
+        // A plan job's refused machine file answers as the synchronous
+        // plan's does: the plan stands, the file breaks a limit.
+        Err(JobError::ArtefactNotFound {
+            id: job_id,
+            name: what,
+        }) => {
+            let refused = match (name.as_str(), s.jobs.get(&id).await) {
+                ("stitches.dst", Ok(job)) => job
+                    .result
+                    .as_ref()
+                    .and_then(|r| r.get("dst_refused"))
+                    .and_then(|v| v.as_str())
+                    .map(str::to_string),
+                _ => None,
+            };
+            return Err(match refused {
+                Some(detail) => ApiError::invalid(
+                    "export_refused",
+                    "params.limits",
+                    None,
+                    format!(
+                        "stitches.dst: the plan stands, but this machine file breaks a machine limit and was not written: {detail}"
+                    ),
+                )
+                .into(),
+                None => JobError::ArtefactNotFound {
+                    id: job_id,
+                    name: what,
+                }
+                .into(),
+            });
+        }
+        Err(e) => return Err(e.into()),
+    };
     let etag = etag_of(&bytes);
     Ok(representation(
         &headers,

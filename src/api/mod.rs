@@ -148,6 +148,8 @@ pub fn router(state: AppState) -> Router {
         .merge(utoipa_swagger_ui::SwaggerUi::new("/docs").url("/openapi.json", openapi::spec()));
     let cors = cors_layer(&state.config.cors_origins);
     let layers = ServiceBuilder::new()
+        // Before (outside) both request-id layers: they see only a usable id.
+        .layer(axum::middleware::from_fn(drop_unusable_request_id))
         .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
         .layer(
             TraceLayer::new_for_http()
@@ -185,6 +187,33 @@ pub fn router(state: AppState) -> Router {
         .method_not_allowed_fallback(problem::method_not_allowed)
         .layer(layers)
         .with_state(state)
+}
+
+/// Longest client request id kept (a UUID is 36 characters).
+const MAX_REQUEST_ID_LEN: usize = 128;
+
+/// A client's `x-request-id` is echoed and logged only when it is 1 to
+/// [`MAX_REQUEST_ID_LEN`] visible ASCII characters; any other (a kilobyte,
+/// control or non-ASCII bytes, given twice) is replaced by a fresh one, so
+/// that logs and responses carry only ids a log search can match.
+async fn drop_unusable_request_id(
+    mut req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    let headers = req.headers();
+    let mut all = headers.get_all(&REQUEST_ID).iter();
+    let usable = match (all.next(), all.next()) {
+        (Some(v), None) => {
+            let b = v.as_bytes();
+            (1..=MAX_REQUEST_ID_LEN).contains(&b.len()) && b.iter().all(u8::is_ascii_graphic)
+        }
+        (None, _) => true,
+        _ => false,
+    };
+    if !usable {
+        req.headers_mut().remove(&REQUEST_ID);
+    }
+    next.run(req).await
 }
 
 fn cors_layer(origins: &[String]) -> Option<CorsLayer> {

@@ -142,9 +142,9 @@ pub enum CostDoc {
 #[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 pub struct FabricDoc {
-    #[schema(exclusive_minimum = 0.0, maximum = 10000.0, example = 100.0)]
+    #[schema(minimum = 0.1, maximum = 10000.0, example = 100.0)]
     pub width_mm: f64,
-    #[schema(exclusive_minimum = 0.0, maximum = 10000.0, example = 100.0)]
+    #[schema(minimum = 0.1, maximum = 10000.0, example = 100.0)]
     pub height_mm: f64,
 }
 
@@ -608,6 +608,29 @@ async fn read_json(s: &AppState, req: Request) -> Result<Submission, ApiError> {
             "the body is empty; send a JSON object with density_png or density_example",
         ));
     }
+    // Valid JSON of another shape (an array, a string) is the wrong body,
+    // not a wrong first field: serde would read an array as the fields in
+    // order and blame `[0]`.
+    if !bytes.trim_ascii_start().starts_with(b"{")
+        && let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes)
+    {
+        return Err(ApiError::invalid(
+            "invalid_parameter",
+            "body",
+            Some("a JSON object".into()),
+            format!(
+                "body: expected a JSON object with density_png or density_example, got {}",
+                match v {
+                    serde_json::Value::Array(_) => "an array",
+                    serde_json::Value::String(_) => "a string",
+                    serde_json::Value::Number(_) => "a number",
+                    serde_json::Value::Bool(_) => "a boolean",
+                    serde_json::Value::Null => "null",
+                    serde_json::Value::Object(_) => "an object",
+                }
+            ),
+        ));
+    }
     let mut de = serde_json::Deserializer::from_slice(&bytes);
     let body: PlanRequest = serde_path_to_error::deserialize(&mut de)
         .map_err(|e| json_error::<PlanRequest>(e, "", &bytes))?;
@@ -865,16 +888,7 @@ fn links(id: &str, with_reversed: bool) -> PlanLinks {
 
 /// The problem a refused machine file answers with.
 fn refused_problem(r: &plan_run::RefusedFile) -> Problem {
-    // The library's message ends in how its callers override the check
-    // (`allow_limit_violations`), which the service does not offer: a
-    // machine file that breaks a limit is never served.
-    let detail = match &r.error {
-        crate::export::ExportError::Refused { first, more, .. } => format!(
-            "refused: {first}{more}; plan again with limits the design keeps \
-             (params.limits, or a smaller fabric_mm for the hoop)"
-        ),
-        other => other.to_string(),
-    };
+    let detail = r.advice();
     // Violations start with the limit's name (`max_penetrations: …`).
     let limit_field = match &r.error {
         crate::export::ExportError::Refused { first, .. } => first

@@ -606,6 +606,13 @@ impl JobServeArgs {
                 format!("{} is outside 1..=1024", self.max_running_jobs),
             ));
         }
+        // Zero would answer every submission 429 for ever.
+        if self.max_queued_jobs == 0 || self.max_queued_jobs > 1_000_000 {
+            return Err(CliError::new(
+                "--max-queued-jobs",
+                format!("{} is outside 1..=1000000", self.max_queued_jobs),
+            ));
+        }
         if self.job_max_attempts == 0 || self.job_max_attempts > 100 {
             return Err(CliError::new(
                 "--job-max-attempts",

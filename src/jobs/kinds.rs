@@ -267,7 +267,7 @@ impl JobRunner for PlanJob {
             .collect();
         // The plan stands; the machine file is refused with the reason.
         let dst = match files.refused.first() {
-            Some(r) => serde_json::Value::String(r.error.to_string()),
+            Some(r) => serde_json::Value::String(r.advice()),
             None => serde_json::Value::Null,
         };
         (ctx.progress)(Progress::new(

@@ -44,6 +44,19 @@ async fn request_ids_are_echoed_or_minted() {
     // Errors carry it too.
     let r = app.client.get(app.url("/nope")).send().await.unwrap();
     assert!(r.headers().contains_key("x-request-id"));
+    // An id no log search could match is replaced, not echoed.
+    for bad in ["x".repeat(300), "two words".to_string()] {
+        let r = app
+            .client
+            .get(app.url("/healthz"))
+            .header("x-request-id", bad.as_str())
+            .send()
+            .await
+            .unwrap();
+        let got = r.headers()["x-request-id"].to_str().unwrap().to_string();
+        assert_ne!(got, bad);
+        assert!(uuid::Uuid::parse_str(&got).is_ok(), "{got}");
+    }
     app.stop().await;
 }
 
@@ -300,6 +313,11 @@ fn bad_serve_flags_exit_2() {
         dir.path(),
         &["serve", "--store-max-mib", "0"],
         "--store-max-mib",
+    );
+    crate::support::cli_err(
+        dir.path(),
+        &["serve", "--max-queued-jobs", "0"],
+        "--max-queued-jobs",
     );
     crate::support::cli_err(
         dir.path(),

@@ -446,6 +446,13 @@ async fn arrays_are_not_objects() {
         "body",
     )
     .await;
+    // A request wrapped in an array is blamed on the body, not on `[0]`.
+    let p = invalid(
+        post_json(&app, json!([{"density_example": "flat"}])).await,
+        "body",
+    )
+    .await;
+    assert_eq!(p["limit"], "a JSON object", "{p}");
     invalid(
         post_json(
             &app,

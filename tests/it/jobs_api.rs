@@ -463,6 +463,16 @@ async fn bad_submissions_are_problems_before_enqueueing() {
         .await
         .unwrap();
     problem(r, 415).await;
+    // The media type is matched whole, not by its prefix.
+    let r = app
+        .http
+        .post(app.url("/v1/jobs"))
+        .header("content-type", "application/jsonfoo")
+        .body(count(2, 1).to_string())
+        .send()
+        .await
+        .unwrap();
+    problem(r, 415).await;
     let form = reqwest::multipart::Form::new()
         .text("params", count(2, 1).to_string())
         .part("photo", reqwest::multipart::Part::bytes(vec![1, 2, 3]));

@@ -426,3 +426,39 @@ async fn plan_job_result_notes_swapped_maps() {
     assert!(r["summary"]["maps"]["direction"].is_null(), "{r:#}");
     app.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plan_jobs_refused_machine_file_answers_as_the_synchronous_plans() {
+    // A 100 mm fabric in a 50 mm hoop: the plan stands, its DST is refused
+    // with advice the API can act on (no library override), and its URL
+    // says so with a 422, as GET /v1/plans/{id}/stitches.dst does.
+    let app = spawn_app(|c| c.jobs = fast_config()).await;
+    let body = json!({"kind": "plan", "density_example": "flat",
+        "params": {"points": 300, "seed": 2,
+                   "limits": {"hoop_width_mm": 50.0, "hoop_height_mm": 50.0}}});
+    let id = succeeded(&app, post(&app, body).await).await;
+    let r = get_json(&app, &format!("/v1/jobs/{id}/result")).await;
+    let refused = r["summary"]["dst_refused"].as_str().unwrap_or_default();
+    assert!(
+        refused.contains("hoop") && refused.contains("params.limits"),
+        "{r:#}"
+    );
+    assert!(!refused.contains("allow_limit_violations"), "{r:#}");
+    let res = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result/stitches.dst")))
+        .send()
+        .await
+        .unwrap();
+    let p = problem(res, 422).await;
+    assert_eq!(p["code"], "export_refused", "{p:#}");
+    // Other missing artefacts stay 404.
+    let res = app
+        .client
+        .get(app.url(&format!("/v1/jobs/{id}/result/nothing.png")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 404);
+    app.stop().await;
+}
