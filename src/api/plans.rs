@@ -680,6 +680,16 @@ async fn read_json(s: &AppState, req: Request) -> Result<Submission, ApiError> {
         "direction_example",
         ex::ExampleKind::Direction,
     )?;
+    let names_an_example = matches!(density, MapSource::Example(_))
+        || matches!(direction, Some(MapSource::Example(_)));
+    if body.example_size.is_some() && !names_an_example {
+        return Err(ApiError::invalid(
+            "invalid_parameter",
+            "example_size",
+            Some("only with density_example or direction_example".into()),
+            "example_size: sizes built-in example maps, and this request names none (its maps are uploaded); leave it out",
+        ));
+    }
     let max = max_size(s);
     let example_size = body
         .example_size

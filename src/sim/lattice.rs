@@ -36,6 +36,9 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), SimError> {
     }
 }
 
+/// Largest `k_base` and `k_map`, N/m.
+pub const MAX_SPRING_K: f64 = 1e6;
+
 impl ClothSpec {
     pub fn validate(&self) -> Result<(), SimError> {
         if self.lattice < 2 || self.lattice > MAX_LATTICE {
@@ -59,6 +62,19 @@ impl ClothSpec {
         // Newton iterations and a failure, instead of a refusal).
         positive("k_base", self.k_base)?;
         non_negative("k_map", self.k_map)?;
+        // Springs stiffer than this against the default penalty contact
+        // (κ = 1e4 N/m) and the weights of grams are no cloth: the solver
+        // only reached "the Hessian stays singular" there (k_b = 1e308) or
+        // ran out of iterations (k_m = 1e12), naming no field.
+        for (field, v) in [("k_base", self.k_base), ("k_map", self.k_map)] {
+            if v > MAX_SPRING_K {
+                return Err(invalid(
+                    field,
+                    crate::fields::number(v),
+                    &format!("<= {} N/m", crate::fields::number(MAX_SPRING_K)),
+                ));
+            }
+        }
         non_negative("gravity", self.gravity)?;
         positive("contact_stiffness", self.contact_stiffness)?;
         if let PinSet::Explicit(list) = &self.pins

@@ -638,6 +638,8 @@ fn bad_input_is_a_typed_error() {
         ("k_base", |c: &mut ClothSpec| c.k_base = -1.0),
         ("k_base", |c: &mut ClothSpec| c.k_base = 0.0),
         ("k_map", |c: &mut ClothSpec| c.k_map = f64::INFINITY),
+        ("k_base", |c: &mut ClothSpec| c.k_base = 1e308),
+        ("k_map", |c: &mut ClothSpec| c.k_map = 1e12),
         ("mass_kg", |c: &mut ClothSpec| c.mass_kg = 0.0),
         ("size_m", |c: &mut ClothSpec| c.size_m = f64::NAN),
     ] {

@@ -806,6 +806,17 @@ async fn json_variant_checks_its_maps() {
     )
     .await;
     assert_eq!(p["limit"], "1..=2048 px");
+    // A size for example maps when none is named would be ignored: refused.
+    let flat = base64_png(png("flat", 32));
+    let p = invalid(
+        post_json(&app, json!({"density_png": flat, "example_size": 64})).await,
+        "example_size",
+    )
+    .await;
+    assert!(
+        p["limit"].as_str().unwrap().contains("density_example"),
+        "{p}"
+    );
     // Base64 of something that is not a PNG names the base64 field.
     let p = invalid(
         post_json(&app, json!({"density_png": "R0lGODlh"})).await,
@@ -1487,4 +1498,9 @@ async fn swapped_maps_are_planned_with_a_note_on_each() {
     let again = app.get_json(&format!("/v1/plans/{id}")).await;
     assert_eq!(again["maps"], v["maps"]);
     app.stop().await;
+}
+
+fn base64_png(bytes: Vec<u8>) -> String {
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.encode(bytes)
 }
