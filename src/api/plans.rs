@@ -1004,9 +1004,10 @@ async fn create_inner(s: &AppState, req: Request) -> Result<Response, ApiError> 
         .cpu
         .run(deadline, move |cancel| {
             let out = run_plan(job, &limits, cancel);
-            // A cancelled run is reported by the pool as the deadline.
+            // A cancelled run is reported by the pool (its deadline, or
+            // the end of the shutdown grace).
             if cancel.load(Ordering::SeqCst) {
-                tracing::info!("plan cancelled at its deadline");
+                tracing::info!("plan cancelled (its deadline, or the shutdown grace, ran out)");
             }
             out
         })

@@ -666,10 +666,15 @@ impl JobSystem {
             // killed in between must still have spent its share of the
             // deadline's budget.
             let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
-            let current = latest.lock().expect("lock").clone().map(|mut p| {
-                p.elapsed_ms = p.elapsed_ms.max(ran_ms);
-                p
-            });
+            let current = latest
+                .lock()
+                .expect("lock")
+                .clone()
+                .or_else(|| job.progress.clone())
+                .map(|mut p| {
+                    p.elapsed_ms = p.elapsed_ms.max(ran_ms);
+                    p
+                });
             let write = current.is_some()
                 && current != last_written
                 && last_write.elapsed() >= cfg.progress_interval;
@@ -722,10 +727,15 @@ impl JobSystem {
             };
         }
         let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
-        let progress = latest.lock().expect("lock").clone().map(|mut p| {
-            p.elapsed_ms = p.elapsed_ms.max(ran_ms);
-            p
-        });
+        let progress = latest
+            .lock()
+            .expect("lock")
+            .clone()
+            .or_else(|| job.progress.clone())
+            .map(|mut p| {
+                p.elapsed_ms = p.elapsed_ms.max(ran_ms);
+                p
+            });
         let outcome = match outcome {
             Ok(Ok(r)) => r,
             Ok(Err(panic)) => {

@@ -627,6 +627,39 @@ fn an_expired_job_is_not_found_before_the_sweep() {
     assert!(all.is_empty(), "{all:#?}");
 }
 
+/// A runner that reports no progress while it runs (a plan reports only
+/// at its start and end) still spends its run time: a run handed over on
+/// shutdown has its time stored, and the next run gets only the rest of
+/// the deadline's budget.
+#[test]
+fn a_silent_runs_time_counts_against_the_deadline_across_runs() {
+    let dir = scratch();
+    let url = sqlite_url(dir.path());
+    let mut req = count_request(1, 1);
+    req.kind = anistitch::jobs::JobKind::Plan;
+    req.deadline_seconds = Some(3);
+    let job = {
+        let mut a = Node::start(&url, fast_config(), true);
+        let job = a.submit_req(req).unwrap();
+        a.wait(&job.id, T, |j| j.status == JobStatus::Processing);
+        std::thread::sleep(Duration::from_millis(1500));
+        a.shutdown();
+        job
+    };
+    let b = Node::start(&url, fast_config(), false);
+    let stored = b.get(&job.id).unwrap();
+    let ran = stored.progress.as_ref().map_or(0, |p| p.elapsed_ms);
+    assert!(ran >= 1500, "the first run's time is kept: {stored:#?}");
+    drop(b);
+    let c = Node::start(&url, fast_config(), true);
+    let done = c.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Failed, "{done:#?}");
+    assert_eq!(done.error.as_ref().unwrap().code, "deadline_exceeded");
+    let total = done.progress.as_ref().map_or(0, |p| p.elapsed_ms);
+    // Both runs together, not the second alone, reached the 3 s budget.
+    assert!((3000..4200).contains(&total), "{done:#?}");
+}
+
 /// A job with no partial result that runs past its deadline does not
 /// promise a kept result it does not have.
 #[test]
