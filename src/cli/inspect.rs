@@ -51,6 +51,7 @@ const DEFAULT_PX_PER_MM: f64 = 10.0;
 pub fn run(a: InspectArgs) -> CliResult {
     // The parser holds it to 1..=100.
     let trim_jumps = a.trim_jumps as usize;
+    super::check_png_name("--render", a.render.as_deref())?;
     if a.px_per_mm.is_some() && a.render.is_none() {
         return Err(CliError::new(
             "--px-per-mm",

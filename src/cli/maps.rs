@@ -27,16 +27,9 @@ pub enum MapsCommand {
 pub fn run(cmd: MapsCommand) -> CliResult {
     match cmd {
         MapsCommand::Example { name, size, out } => {
-            // Maps are PNG: a name that says another image format would be
-            // a file that lies about what it is (`export` refuses the same).
-            if let Some(ext) = out.extension().map(|e| e.to_string_lossy().to_lowercase())
-                && ext != "png"
-            {
-                return Err(CliError::new(
-                    "--out",
-                    format!("example maps are written as PNG; name the file .png, not .{ext}"),
-                ));
-            }
+            // Maps are PNG: a name that says another format would be a
+            // file that lies about what it is (`export` refuses the same).
+            super::check_png_name("--out", Some(&out))?;
             let bytes = examples::png(&name, size).map_err(|e| match e {
                 examples::ExampleError::Size { .. } => CliError::new("--size", e),
                 examples::ExampleError::Unknown { .. } => CliError::new("NAME", e),

@@ -275,6 +275,23 @@ fn directory_of(path: &Path) -> &Path {
     }
 }
 
+/// Refuse a PNG output whose name says another format (`--render x.dst`
+/// replaced a machine file with a picture; `x.jpg` would lie about what
+/// it holds). A name without an extension is the user's choice.
+pub fn check_png_name(arg: &str, path: Option<&Path>) -> CliResult {
+    if let Some(ext) = path
+        .and_then(|p| p.extension())
+        .map(|e| e.to_string_lossy().to_lowercase())
+        && ext != "png"
+    {
+        return Err(CliError::new(
+            arg,
+            format!("writes a PNG; name the file .png, not .{ext}"),
+        ));
+    }
+    Ok(())
+}
+
 /// [`check_writable`] for each output a command will write, before the
 /// work, and that no two of them name the same file (`--render` equal to
 /// `--out` replaced result.json with the PNG). A device or pipe may be

@@ -288,6 +288,8 @@ pub fn run(a: PlanArgs) -> CliResult {
             super::note_input(arg, p);
         }
     }
+    super::check_png_name("--preview", a.preview.as_deref())?;
+    super::check_png_name("--reversed-map", a.reversed_map.as_deref())?;
     check_outputs(&[
         ("--out", Some(&a.out)),
         ("--preview", a.preview.as_deref()),

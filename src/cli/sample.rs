@@ -146,6 +146,7 @@ pub fn run(a: SampleArgs) -> CliResult {
     let (density, note) = DensityMap::from_png_noted(&bytes, fabric, &DecodeLimits::default())
         .map_err(|e| CliError::new("--density", e))?;
     super::print_note("--density", note);
+    super::check_png_name("--preview", a.preview.as_deref())?;
     check_outputs(&[("--out", Some(&a.out)), ("--preview", a.preview.as_deref())])?;
     let cfg = SampleConfig {
         method,

@@ -179,6 +179,7 @@ pub fn run(a: SimulateArgs) -> CliResult {
         SolverArg::Newton => SolverKind::Newton,
         SolverArg::Stepping => SolverKind::Stepping,
     };
+    super::check_png_name("--render", a.render.as_deref())?;
     check_outputs(&[("--out", Some(&a.out)), ("--render", a.render.as_deref())])?;
     let t0 = Instant::now();
     let result = sim::simulate(&input).map_err(sim_error)?;

@@ -71,6 +71,13 @@ pub(crate) fn write(events: &[MachineEvent], label: &str) -> Vec<u8> {
                 let mut j = i;
                 let (r, g, b) = thread_rgb(block);
                 let _ = write!(s, r#"<polyline stroke="rgb({r},{g},{b})" points=""#);
+                // A colour change stops the machine where the needle is:
+                // the new thread's first stitch is sewn from there (the
+                // machine files keep it), so the run starts at that point.
+                if i > 0 && events[i - 1].kind == NeedleKind::ColorChange {
+                    let (x, y) = p(&events[i - 1]);
+                    let _ = write!(s, "{x:.1},{y:.1} ");
+                }
                 while j < events.len() && events[j].kind == NeedleKind::Stitch {
                     let (x, y) = p(&events[j]);
                     if j > i {
@@ -153,5 +160,23 @@ mod tests {
         assert!(s.contains(r#"points="12.0,20.0""#));
         assert!(s.contains(r#"<line class="jump" x1="10.0" y1="0.0" x2="10.0" y2="20.0"/>"#));
         assert!(s.contains("<title>a&lt;b</title>"));
+    }
+
+    #[test]
+    fn the_stitch_after_a_colour_change_is_drawn_in_the_new_colour() {
+        let at = |kind, x, y| MachineEvent { kind, x, y };
+        let ev = [
+            at(NeedleKind::Stitch, 0, 0),
+            at(NeedleKind::Stitch, 10, 0),
+            at(NeedleKind::ColorChange, 10, 0),
+            at(NeedleKind::Stitch, 20, 0),
+            at(NeedleKind::Stitch, 30, 0),
+        ];
+        let s = String::from_utf8(write(&ev, "c")).unwrap();
+        let (r0, g0, b0) = thread_rgb(0);
+        let (r1, g1, b1) = thread_rgb(1);
+        assert!(s.contains(&format!(r#"stroke="rgb({r0},{g0},{b0})" points="0.0,0.0 1.0,0.0""#)), "{s}");
+        // The 1 mm stitch from the change point is the second thread's.
+        assert!(s.contains(&format!(r#"stroke="rgb({r1},{g1},{b1})" points="1.0,0.0 2.0,0.0 3.0,0.0""#)), "{s}");
     }
 }

@@ -199,6 +199,8 @@ fn no_command_writes_over_its_own_input() {
     let plan_bytes = std::fs::read(d.join(&plan)).unwrap();
     cli_ok(d, &["export", &plan, "--out", "f.dst"]);
     let dst = std::fs::read(d.join("f.dst")).unwrap();
+    // inspect reads a DST whatever its name.
+    std::fs::write(d.join("dst-bytes.png"), &dst).unwrap();
     for (args, arg) in [
         (
             vec![
@@ -246,7 +248,7 @@ fn no_command_writes_over_its_own_input() {
             vec!["export", "p.json", "--format", "dst", "--out", "p.json"],
             "--out",
         ),
-        (vec!["inspect", "f.dst", "--render", "f.dst"], "--render"),
+        (vec!["inspect", "dst-bytes.png", "--render", "dst-bytes.png"], "--render"),
         (
             vec![
                 "simulate",
@@ -290,6 +292,16 @@ fn no_command_writes_over_its_own_input() {
     );
     assert!(e.contains(".pes"), "{e}");
     assert!(!d.join("q.pes").exists() && !d.join("q.json").exists());
+    // Nor a picture under a machine file's (or another image's) name.
+    for (args, arg) in [
+        (vec!["inspect", "f.dst", "--render", "other.dst"], "--render"),
+        (vec!["plan", "--density", "d.png", "--planner", "tree", "--points", "50", "--out", "r.json", "--preview", "r.jpg"], "--preview"),
+        (vec!["sample", "--density", "d.png", "--points", "50", "--out", "r.csv", "--preview", "r.svg"], "--preview"),
+    ] {
+        let e = cli_err(d, &args, arg);
+        assert!(e.contains("name the file .png"), "{args:?}: {e}");
+    }
+    assert_eq!(std::fs::read(d.join("f.dst")).unwrap(), dst);
 }
 
 #[test]
