@@ -220,13 +220,7 @@ impl RefusedFile {
     /// service does not offer: a machine file that breaks a limit is never
     /// served.
     pub fn advice(&self) -> String {
-        match &self.error {
-            ExportError::Refused { first, more, .. } => format!(
-                "refused: {first}{more}; plan again with limits the design keeps \
-                 (params.limits, or a smaller fabric_mm for the hoop)"
-            ),
-            other => other.to_string(),
-        }
+        self.error.plan_advice("params.limits")
     }
 }
 

@@ -100,18 +100,36 @@ static SIGNAL: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(
 /// systemd) as a request to stop, for commands that can stop cleanly
 /// (`optimize`): the work polls the returned flag, stops at its next
 /// evaluation and the command writes what it found (exit 128 + the
-/// signal: 130, 143). A second signal ends the process at once, as an
-/// uncaught one would.
+/// signal: 130, 143). A second signal a second or more after the first
+/// ends the process at once, as an uncaught one would; one sooner is the
+/// same request again (`timeout` signals the process and then its whole
+/// group, so the command gets two SIGTERMs microseconds apart).
 pub fn catch_interrupt() -> &'static AtomicBool {
     #[cfg(unix)]
     {
+        /// When the first signal came (CLOCK_MONOTONIC, ms).
+        static FIRST_MS: std::sync::atomic::AtomicI64 = std::sync::atomic::AtomicI64::new(0);
+        fn now_ms() -> i64 {
+            let mut t = libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            };
+            // SAFETY: clock_gettime is async-signal-safe and writes only `t`.
+            unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
+            t.tv_sec as i64 * 1000 + t.tv_nsec as i64 / 1_000_000
+        }
         extern "C" fn on_signal(sig: libc::c_int) {
-            // Only async-signal-safe operations: atomics, _exit. The
-            // number first, so whoever sees the flag sees it too.
+            // Only async-signal-safe operations: atomics, clock_gettime,
+            // _exit. The number first, so whoever sees the flag sees it too.
             let _ = SIGNAL.compare_exchange(0, sig, Ordering::SeqCst, Ordering::SeqCst);
-            if INTERRUPTED.swap(true, Ordering::SeqCst) {
-                // SAFETY: _exit is async-signal-safe and ends the process.
-                unsafe { libc::_exit(128 + sig) };
+            let now = now_ms().max(1);
+            match FIRST_MS.compare_exchange(0, now, Ordering::SeqCst, Ordering::SeqCst) {
+                Ok(_) => INTERRUPTED.store(true, Ordering::SeqCst),
+                Err(first) if now - first >= 1000 => {
+                    // SAFETY: _exit is async-signal-safe and ends the process.
+                    unsafe { libc::_exit(128 + sig) };
+                }
+                Err(_) => {}
             }
         }
         for sig in [libc::SIGINT, libc::SIGTERM] {

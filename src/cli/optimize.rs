@@ -157,6 +157,9 @@ pub fn run(a: OptimizeArgs) -> CliResult {
             OptimizeError::ResumeMethod { .. }
             | OptimizeError::ResumeDimension { .. }
             | OptimizeError::ResumeMismatch { .. } => CliError::new("--resume", e),
+            // A checkpoint's optimizer state that does not hold together
+            // (edited, truncated) is the checkpoint's fault.
+            OptimizeError::Cma(_) if a.resume.is_some() => CliError::new("--resume", e),
             OptimizeError::NoFiniteValue { .. } => CliError::new("--scenario", e),
             other => CliError::new("--method", other),
         })?
@@ -172,6 +175,21 @@ pub fn run(a: OptimizeArgs) -> CliResult {
     report.result["run"]["total_time_s"] = serde_json::json!(t0.elapsed().as_secs_f64());
     for f in &report.files {
         write_output("--out", &a.out.join(&f.name), &f.bytes)?;
+    }
+    // A refused machine file is said, and an older run's one in --out is
+    // removed: left beside the new plan.json it would pass for this
+    // design's.
+    if let Some(why) = report.result["dst_refused"].as_str() {
+        let old = a.out.join("stitches.dst");
+        if old.exists() {
+            std::fs::remove_file(&old).map_err(|e| {
+                CliError::new(
+                    "--out",
+                    format!("cannot remove the older {}: {e}", old.display()),
+                )
+            })?;
+        }
+        eprintln!("note: stitches.dst not written: {why}");
     }
     let text = serde_json::to_vec_pretty(&report.result)
         .map_err(|e| CliError::new("--out", format!("cannot encode result.json: {e}")))?;

@@ -478,9 +478,37 @@ impl DesignScenario {
             );
         }
         obj.insert("terms".into(), serde_json::Value::Array(Vec::new()));
+        // A design's plan takes ω from the maps' blue channel (`d_plan`)
+        // unless the plan says where ω comes from: giving `"plan":
+        // {"points": 300}` must not silently plan with ω = 0 everywhere
+        // (the whole object replaced the default before).
+        let mut plan_fabric = false;
+        if let Some(serde_json::Value::Object(plan)) = obj.get_mut("plan") {
+            if !["omega", "target_scr", "omega_from_blue"]
+                .iter()
+                .any(|k| plan.contains_key(*k))
+            {
+                plan.insert("omega_from_blue".into(), serde_json::Value::Bool(true));
+            }
+            plan_fabric = plan.contains_key("fabric_mm");
+        }
         let mut s: DesignScenario =
             crate::fields::from_value(v).map_err(|e| err(e.path_or("scenario"), e))?;
         s.terms = parsed;
+        // The maps are the design's fabric: the plan's is that one.
+        if plan_fabric && s.plan.fabric_mm != s.fabric_mm {
+            return Err(err(
+                "plan.fabric_mm",
+                format!(
+                    "{} x {} mm differs from fabric_mm {} x {} mm (the design's fabric, which the plan uses); leave it out or make them agree",
+                    s.plan.fabric_mm.width_mm,
+                    s.plan.fabric_mm.height_mm,
+                    s.fabric_mm.width_mm,
+                    s.fabric_mm.height_mm
+                ),
+            ));
+        }
+        s.plan.fabric_mm = s.fabric_mm;
         s.validate()?;
         Ok(s)
     }
@@ -1384,6 +1412,39 @@ mod tests {
         w[kk] = 0.3;
         w[3 * kk] = 0.4;
         w
+    }
+
+    #[test]
+    fn a_partial_plan_keeps_omega_from_blue_and_the_designs_fabric() {
+        let load = |plan: serde_json::Value, fabric: Option<serde_json::Value>| {
+            let mut v = DesignScenario::table().to_json();
+            v["plan"] = plan;
+            if let Some(f) = fabric {
+                v["fabric_mm"] = f;
+            }
+            DesignScenario::from_value(v)
+        };
+        // Only points given: ω still comes from the blue channel.
+        let s = load(serde_json::json!({"points": 300}), None).unwrap();
+        assert!(s.plan.omega_from_blue && s.plan.omega.is_none());
+        assert_eq!(s.plan.points, 300);
+        // A plan that names its ω source keeps it.
+        let s = load(serde_json::json!({"points": 300, "omega": 0.25}), None).unwrap();
+        assert!(!s.plan.omega_from_blue);
+        assert_eq!(s.plan.omega, Some(0.25));
+        let s = load(serde_json::json!({"omega_from_blue": false}), None).unwrap();
+        assert!(!s.plan.omega_from_blue && s.plan.omega.is_none());
+        // The plan's fabric is the design's; a different one is refused.
+        let small = serde_json::json!({"width_mm": 50.0, "height_mm": 50.0});
+        let s = load(serde_json::json!({"points": 300}), Some(small.clone())).unwrap();
+        assert_eq!(s.plan.fabric_mm, s.fabric_mm);
+        let e = load(
+            serde_json::json!({"fabric_mm": {"width_mm": 200.0, "height_mm": 200.0}}),
+            Some(small.clone()),
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "plan.fabric_mm", "{e}");
+        assert!(load(serde_json::json!({"fabric_mm": small.clone()}), Some(small)).is_ok());
     }
 
     #[test]

@@ -295,7 +295,7 @@ pub fn build(
                     content_type: Format::Dst.media_type(),
                     bytes: e.bytes,
                 }),
-                Err(e) => result["dst_refused"] = e.to_string().into(),
+                Err(e) => result["dst_refused"] = e.plan_advice("plan.limits").into(),
             }
             files.push(OutputFile {
                 name: "plan.json".into(),

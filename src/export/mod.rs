@@ -260,6 +260,24 @@ pub enum ExportError {
     Format { format: Format, reason: String },
 }
 
+impl ExportError {
+    /// The refusal told to someone who cannot override it (a client of the
+    /// service, a job, an optimize run: their files are written from a
+    /// plan's own limits) but can plan again: the message without the
+    /// library's `allow_limit_violations` and with the plan parameters to
+    /// change instead (`limits_field`: where the caller's limits are,
+    /// `params.limits` in a request, `plan.limits` in an objective).
+    pub fn plan_advice(&self, limits_field: &str) -> String {
+        match self {
+            ExportError::Refused { first, more, .. } => format!(
+                "refused: {first}{more}; plan again with limits the design keeps \
+                 ({limits_field}, or a smaller fabric_mm for the hoop)"
+            ),
+            other => other.to_string(),
+        }
+    }
+}
+
 /// The checked machine events of a path, ready for any writer.
 struct Prepared {
     machine: Vec<MachineEvent>,

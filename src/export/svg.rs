@@ -175,8 +175,18 @@ mod tests {
         let s = String::from_utf8(write(&ev, "c")).unwrap();
         let (r0, g0, b0) = thread_rgb(0);
         let (r1, g1, b1) = thread_rgb(1);
-        assert!(s.contains(&format!(r#"stroke="rgb({r0},{g0},{b0})" points="0.0,0.0 1.0,0.0""#)), "{s}");
+        assert!(
+            s.contains(&format!(
+                r#"stroke="rgb({r0},{g0},{b0})" points="0.0,0.0 1.0,0.0""#
+            )),
+            "{s}"
+        );
         // The 1 mm stitch from the change point is the second thread's.
-        assert!(s.contains(&format!(r#"stroke="rgb({r1},{g1},{b1})" points="1.0,0.0 2.0,0.0 3.0,0.0""#)), "{s}");
+        assert!(
+            s.contains(&format!(
+                r#"stroke="rgb({r1},{g1},{b1})" points="1.0,0.0 2.0,0.0 3.0,0.0""#
+            )),
+            "{s}"
+        );
     }
 }

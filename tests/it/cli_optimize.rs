@@ -146,6 +146,24 @@ fn resume_continues_to_the_same_result() {
         "--resume",
     );
     assert!(e.contains("seed = 1") && e.contains("9"), "{e}");
+    // A checkpoint whose optimizer state does not hold together is blamed
+    // on --resume, not on --method.
+    std::fs::create_dir(dir.path().join("bad")).unwrap();
+    let mut ck = read_json(&dir.path().join("part/checkpoint.json"));
+    ck["cma"]["sigma"] = serde_json::json!(-1.0);
+    std::fs::write(
+        dir.path().join("bad/checkpoint.json"),
+        serde_json::to_vec(&ck).unwrap(),
+    )
+    .unwrap();
+    let mut f: Vec<String> = args("6", "bad-out");
+    f.extend(["--resume".to_string(), "bad".to_string()]);
+    let e = cli_err(
+        dir.path(),
+        &f.iter().map(String::as_str).collect::<Vec<_>>(),
+        "--resume",
+    );
+    assert!(e.contains("sigma"), "{e}");
     let full = read_json(&dir.path().join("full/result.json"));
     let part = read_json(&dir.path().join("part/result.json"));
     assert_eq!(full["weights"], part["weights"]);

@@ -248,7 +248,10 @@ fn no_command_writes_over_its_own_input() {
             vec!["export", "p.json", "--format", "dst", "--out", "p.json"],
             "--out",
         ),
-        (vec!["inspect", "dst-bytes.png", "--render", "dst-bytes.png"], "--render"),
+        (
+            vec!["inspect", "dst-bytes.png", "--render", "dst-bytes.png"],
+            "--render",
+        ),
         (
             vec![
                 "simulate",
@@ -294,9 +297,40 @@ fn no_command_writes_over_its_own_input() {
     assert!(!d.join("q.pes").exists() && !d.join("q.json").exists());
     // Nor a picture under a machine file's (or another image's) name.
     for (args, arg) in [
-        (vec!["inspect", "f.dst", "--render", "other.dst"], "--render"),
-        (vec!["plan", "--density", "d.png", "--planner", "tree", "--points", "50", "--out", "r.json", "--preview", "r.jpg"], "--preview"),
-        (vec!["sample", "--density", "d.png", "--points", "50", "--out", "r.csv", "--preview", "r.svg"], "--preview"),
+        (
+            vec!["inspect", "f.dst", "--render", "other.dst"],
+            "--render",
+        ),
+        (
+            vec![
+                "plan",
+                "--density",
+                "d.png",
+                "--planner",
+                "tree",
+                "--points",
+                "50",
+                "--out",
+                "r.json",
+                "--preview",
+                "r.jpg",
+            ],
+            "--preview",
+        ),
+        (
+            vec![
+                "sample",
+                "--density",
+                "d.png",
+                "--points",
+                "50",
+                "--out",
+                "r.csv",
+                "--preview",
+                "r.svg",
+            ],
+            "--preview",
+        ),
     ] {
         let e = cli_err(d, &args, arg);
         assert!(e.contains("name the file .png"), "{args:?}: {e}");
