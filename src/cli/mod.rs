@@ -116,7 +116,7 @@ pub fn catch_interrupt() -> &'static AtomicBool {
             };
             // SAFETY: clock_gettime is async-signal-safe and writes only `t`.
             unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
-            t.tv_sec as i64 * 1000 + t.tv_nsec as i64 / 1_000_000
+            t.tv_sec * 1000 + t.tv_nsec / 1_000_000
         }
         extern "C" fn on_signal(sig: libc::c_int) {
             // Only async-signal-safe operations: atomics, clock_gettime,

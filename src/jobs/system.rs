@@ -640,6 +640,22 @@ impl JobSystem {
             });
         }
 
+        // The run time so far (earlier runs' and this one's), and the last
+        // progress with it: the runner's, or the stored one when it has
+        // reported none yet.
+        let with_run_time = || {
+            let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
+            let progress = latest
+                .lock()
+                .expect("lock")
+                .clone()
+                .or_else(|| job.progress.clone())
+                .map(|mut p| {
+                    p.elapsed_ms = p.elapsed_ms.max(ran_ms);
+                    p
+                });
+            (ran_ms, progress)
+        };
         let mut stop = if job.cancel_requested {
             Stop::Canceled
         } else if salvage {
@@ -665,16 +681,7 @@ impl JobSystem {
             // lately (a plan reports only at its start and end): a run
             // killed in between must still have spent its share of the
             // deadline's budget.
-            let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
-            let current = latest
-                .lock()
-                .expect("lock")
-                .clone()
-                .or_else(|| job.progress.clone())
-                .map(|mut p| {
-                    p.elapsed_ms = p.elapsed_ms.max(ran_ms);
-                    p
-                });
+            let (ran_ms, current) = with_run_time();
             let write = current.is_some()
                 && current != last_written
                 && last_write.elapsed() >= cfg.progress_interval;
@@ -726,16 +733,7 @@ impl JobSystem {
                 None => Stop::LostLease,
             };
         }
-        let ran_ms = base_elapsed.saturating_add(run_started.elapsed().as_millis() as u64);
-        let progress = latest
-            .lock()
-            .expect("lock")
-            .clone()
-            .or_else(|| job.progress.clone())
-            .map(|mut p| {
-                p.elapsed_ms = p.elapsed_ms.max(ran_ms);
-                p
-            });
+        let (_, progress) = with_run_time();
         let outcome = match outcome {
             Ok(Ok(r)) => r,
             Ok(Err(panic)) => {

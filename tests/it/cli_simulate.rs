@@ -177,14 +177,14 @@ fn simulate_bad_input_exits_2() {
             "--scenario",
             "table",
             "--out",
-            "same.json",
+            "same.png",
             "--render",
-            "sub/../same.json",
+            "sub/../same.png",
         ],
         "--render",
     );
     assert!(e.contains("--out"), "{e}");
-    assert!(!dir.path().join("same.json").exists());
+    assert!(!dir.path().join("same.png").exists());
     // What only acts on embroidery is refused without a density map, not
     // ignored.
     for extra in [

@@ -9,6 +9,23 @@ fn plan_json(dir: &Path, name: &str, body: &serde_json::Value) -> String {
     name.to_string()
 }
 
+/// `anistitch plan` of 50 points on d.png into `out`, then `extra`.
+fn plan50<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "plan",
+        "--density",
+        "d.png",
+        "--planner",
+        "tree",
+        "--points",
+        "50",
+        "--out",
+        out,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
 fn small_plan() -> serde_json::Value {
     let mut ev = vec![];
     for i in 0..40 {
@@ -202,22 +219,7 @@ fn no_command_writes_over_its_own_input() {
     // inspect reads a DST whatever its name.
     std::fs::write(d.join("dst-bytes.png"), &dst).unwrap();
     for (args, arg) in [
-        (
-            vec![
-                "plan",
-                "--density",
-                "d.png",
-                "--planner",
-                "tree",
-                "--points",
-                "50",
-                "--out",
-                "o.json",
-                "--preview",
-                "d.png",
-            ],
-            "--preview",
-        ),
+        (plan50("o.json", &["--preview", "d.png"]), "--preview"),
         (
             vec![
                 "plan",
@@ -276,23 +278,7 @@ fn no_command_writes_over_its_own_input() {
     assert_eq!(std::fs::read(d.join("p.json")).unwrap(), plan_bytes);
     assert_eq!(std::fs::read(d.join("f.dst")).unwrap(), dst);
     // Nor DST bytes under another format's name.
-    let e = cli_err(
-        d,
-        &[
-            "plan",
-            "--density",
-            "d.png",
-            "--planner",
-            "tree",
-            "--points",
-            "50",
-            "--out",
-            "q.json",
-            "--dst",
-            "q.pes",
-        ],
-        "--dst",
-    );
+    let e = cli_err(d, &plan50("q.json", &["--dst", "q.pes"]), "--dst");
     assert!(e.contains(".pes"), "{e}");
     assert!(!d.join("q.pes").exists() && !d.join("q.json").exists());
     // Nor a picture under a machine file's (or another image's) name.
@@ -301,22 +287,7 @@ fn no_command_writes_over_its_own_input() {
             vec!["inspect", "f.dst", "--render", "other.dst"],
             "--render",
         ),
-        (
-            vec![
-                "plan",
-                "--density",
-                "d.png",
-                "--planner",
-                "tree",
-                "--points",
-                "50",
-                "--out",
-                "r.json",
-                "--preview",
-                "r.jpg",
-            ],
-            "--preview",
-        ),
+        (plan50("r.json", &["--preview", "r.jpg"]), "--preview"),
         (
             vec![
                 "sample",
@@ -383,38 +354,12 @@ fn negative_and_inapplicable_values_name_their_flag_and_limit() {
             "--render",
         ),
         (
-            vec![
-                "plan",
-                "--density",
-                "d.png",
-                "--planner",
-                "tree",
-                "--points",
-                "50",
-                "--out",
-                "o.json",
-                "--fabric-mm",
-                "-5x10",
-            ],
+            plan50("o.json", &["--fabric-mm", "-5x10"]),
             "--fabric-mm",
             "",
         ),
         (
-            vec![
-                "plan",
-                "--density",
-                "d.png",
-                "--planner",
-                "tree",
-                "--points",
-                "50",
-                "--out",
-                "o.json",
-                "--cost",
-                "length",
-                "--omega",
-                "0.5",
-            ],
+            plan50("o.json", &["--cost", "length", "--omega", "0.5"]),
             "--omega",
             "length",
         ),
