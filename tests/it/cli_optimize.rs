@@ -328,3 +328,47 @@ fn stopped_by_signal(signal: libc::c_int, status: i32) {
         assert!(run.join(f).exists(), "{f}");
     }
 }
+
+#[test]
+fn a_refused_machine_file_is_said_and_an_older_one_removed() {
+    let dir = scratch();
+    let d = dir.path();
+    let scen = small_table(d);
+    let run = |scenario: &str| {
+        let out = cli(
+            d,
+            &[
+                "optimize",
+                "--scenario",
+                scenario,
+                "--generations",
+                "1",
+                "--population",
+                "2",
+                "--out",
+                "run",
+            ],
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    run(&scen);
+    assert!(d.join("run/stitches.dst").exists());
+    // The same design planned for a 20 mm hoop: its DST breaks the hoop.
+    let mut s = read_json(Path::new(&scen));
+    s["plan"]["limits"] = serde_json::json!({"hoop_width_mm": 20.0, "hoop_height_mm": 20.0});
+    let small = d.join("small-hoop.json");
+    std::fs::write(&small, serde_json::to_vec(&s).unwrap()).unwrap();
+    let stderr = run(&small.display().to_string());
+    assert!(stderr.contains("stitches.dst not written"), "{stderr}");
+    assert!(stderr.contains("plan.limits"), "{stderr}");
+    assert!(!stderr.contains("allow_limit_violations"), "{stderr}");
+    // The first run's file would pass for this design's: it is gone.
+    assert!(!d.join("run/stitches.dst").exists());
+    let r = read_json(&d.join("run/result.json"));
+    assert!(r["dst_refused"].as_str().unwrap().contains("hoop"), "{r:#}");
+}
