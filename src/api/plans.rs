@@ -48,9 +48,6 @@ pub const REPRESENTATIONS: [(&str, &str, &str); 9] = [
     ("reversed-map.png", "image/png", "reversed_map_png"),
 ];
 
-/// Side of rendered example maps when the request does not say, px.
-const DEFAULT_EXAMPLE_PX: u32 = 256;
-
 // ---------------------------------------------------------------- DTOs ----
 
 /// The plan parameters (as in plan.json's `params`). Every field is
@@ -591,7 +588,8 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
     Ok(Submission {
         density: MapSource::Upload(density),
         direction: files.remove("direction").map(MapSource::Upload),
-        example_size: DEFAULT_EXAMPLE_PX,
+        // Uploads are not examples; one default size for every form.
+        example_size: super::examples::default_size(s),
         params,
     })
 }
