@@ -14,7 +14,12 @@
 //! 2 : 1); the first g whose best grid is within 1 % of N wins.
 //!
 //! Because of the floor in eq. 3.2 the density response is quantised: a
-//! cell needs p ≥ 1/g² to receive any point at all; and the totals are sums
+//! cell needs p ≥ 1/g² to receive any point at all. A layout that leaves
+//! cells with more than `MAX_LOST_MASS` of the map's ρ-mass without a point
+//! is not taken as within 1 %: the search goes on to other g and grids, and
+//! without a better one takes the layout that loses least (1 000 points on
+//! a map half black, half ρ ≈ 0.1 once landed within 1 % at g = 3, where
+//! 1/g² > 0.1, and left the light half empty). And the totals are sums
 //! of squares, so for many counts no layout lands within 1 % (below 100
 //! points, where 1 % means exact, most odd counts on a ramp). Then the
 //! nearest layout is drawn and the few points it is off are apportioned
@@ -31,6 +36,11 @@ use super::grid::Grid;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Largest share of the map's ρ-mass a layout may leave in cells without a
+/// point (eq. 3.2's floor) and still count as landing on the count: 2 %.
+/// At the thesis' g = 10 only cells below ρ = 0.01 are empty.
+const MAX_LOST_MASS: f64 = 0.02;
 
 /// The cell grid and parameters a stratified sample used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -76,6 +86,20 @@ fn total(layout: &StratifiedLayout, means: &[f64]) -> usize {
         .iter()
         .map(|&p| layout.strata_per_side(p).pow(2))
         .sum()
+}
+
+/// The share of the cells' ρ-mass (equal areas: of their means) in cells
+/// that eq. 3.2 gives no point.
+fn lost_mass(layout: &StratifiedLayout, means: &[f64]) -> f64 {
+    let all: f64 = means.iter().sum();
+    if all <= 0.0 {
+        return 0.0;
+    }
+    let lost: f64 = means
+        .iter()
+        .filter(|&&p| p > 0.0 && layout.strata_per_side(p) == 0)
+        .sum();
+    lost / all
 }
 
 /// Choose the layout whose total is nearest `n` (first g within 1 %).
@@ -142,18 +166,18 @@ pub fn choose_layout(
             else {
                 continue;
             };
-            let within = super::count_is_close(b.2, n);
-            if best.as_ref().is_none_or(|o| b.0 < o.0) {
+            let within = super::count_is_close(b.2, n) && b.3 <= MAX_LOST_MASS;
+            if best.as_ref().is_none_or(|o| b.better_than(o)) {
                 best = Some(b);
             }
             if within {
-                let (_, layout, t) = best.expect("set above");
+                let Candidate(_, layout, t, _) = best.expect("set above");
                 return Some((layout, t));
             }
         }
     }
     // Cancelled inside the first g's search: nothing was chosen.
-    let (_, layout, t) = best?;
+    let Candidate(_, layout, t, _) = best?;
     Some((layout, t))
 }
 
@@ -190,8 +214,24 @@ fn max_subgrid(grid: &Grid, n: usize, inflation: u32) -> f64 {
     (n as f64 / (MIN_CELLS * k * k * mean)).sqrt().floor()
 }
 
-/// |total − n|, the layout, its total.
-type Candidate = (f64, StratifiedLayout, usize);
+/// |total − n|, the layout, its total, its lost ρ-mass share (`lost_mass`).
+struct Candidate(f64, StratifiedLayout, usize, f64);
+
+impl Candidate {
+    /// One that keeps the mass (within `MAX_LOST_MASS`) before one that
+    /// does not; among those alike, the nearer count, and among lossy ones
+    /// with equal counts the lesser loss.
+    fn better_than(&self, o: &Candidate) -> bool {
+        let (keeps, o_keeps) = (self.3 <= MAX_LOST_MASS, o.3 <= MAX_LOST_MASS);
+        if keeps != o_keeps {
+            return keeps;
+        }
+        if keeps {
+            return self.0 < o.0;
+        }
+        (self.0, self.3) < (o.0, o.3)
+    }
+}
 
 /// The ranges of cell grids one pass of `choose_layout` tries, as factors
 /// of the estimated column count and of the square row count.
@@ -284,10 +324,16 @@ fn best_for_subgrid(
                 inflation,
                 adjusted: 0,
             };
-            let t = total(&layout, &cell_means(grid, columns, rows));
-            let err = (t as f64 - n as f64).abs();
-            if best.as_ref().is_none_or(|b| err < b.0) {
-                best = Some((err, layout, t));
+            let means = cell_means(grid, columns, rows);
+            let t = total(&layout, &means);
+            let c = Candidate(
+                (t as f64 - n as f64).abs(),
+                layout,
+                t,
+                lost_mass(&layout, &means),
+            );
+            if best.as_ref().is_none_or(|b| c.better_than(b)) {
+                best = Some(c);
             }
         }
     }

@@ -815,3 +815,34 @@ fn stratified_small_counts_on_a_stepped_ramp_keep_enough_cells() {
         assert!(ratio >= 3.0, "n = {n}: right/left {ratio:.2}, {layout:?}");
     }
 }
+
+#[test]
+fn stratified_keeps_a_light_half_that_eq_3_2_could_floor_to_nothing() {
+    // Left half black (ρ = 1), right half light grey (ρ = 25/255, as a
+    // 230 pixel): the right half holds 25/280 ≈ 8.9 % of the mass. A cell
+    // there gets ⌊g·√0.098⌋² points, none for g ≤ 3; the search once
+    // landed within 1 % at g = 3 and left the right half empty. The
+    // floor still under-weights the light half (⌊g√ρ⌋² < g²ρ: at 300
+    // points g = 6 gives it one point per cell where ρ asks for 3.5), so
+    // the bound is "clearly not empty", not "proportional".
+    let (w, h) = (64usize, 64usize);
+    let light = 25.0 / 255.0;
+    let v: Vec<f64> = (0..w * h)
+        .map(|i| if i % w < w / 2 { 1.0 } else { light })
+        .collect();
+    let map = DensityMap::from_values(w as u32, h as u32, v, FabricSize::default()).unwrap();
+    let share = light / (1.0 + light);
+    for n in [300, 1000, 3000] {
+        let o = run(&map, &cfg(SamplingMethod::Stratified, n));
+        assert_within_one_percent(o.points.len(), n);
+        let right = o.points.iter().filter(|p| p[0] >= 50.0).count() as f64;
+        let got = right / o.points.len() as f64;
+        assert!(
+            got >= 0.3 * share && got <= 2.0 * share,
+            "n = {n}: {:.1} % of the points in the light half (mass {:.1} %), {:?}",
+            100.0 * got,
+            100.0 * share,
+            o.stratified
+        );
+    }
+}
