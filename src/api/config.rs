@@ -47,6 +47,10 @@ pub struct ServiceLimits {
     pub cpu_queue: usize,
     /// Seconds a client is told to wait when the CPU queue is full.
     pub retry_after_s: u64,
+    /// How long a client may take to send a request's headers, and again
+    /// its body; then the connection is closed (headers) or the request
+    /// answered 400 (body).
+    pub read_timeout: Duration,
 }
 
 impl Default for ServiceLimits {
@@ -67,6 +71,7 @@ impl Default for ServiceLimits {
             cpu_slots: cores,
             cpu_queue: 32,
             retry_after_s: 1,
+            read_timeout: Duration::from_secs(30),
         }
     }
 }
@@ -162,6 +167,9 @@ impl ServiceConfig {
         }
         if l.max_points == 0 {
             return err("max_points", "0".into(), ">= 1");
+        }
+        if l.read_timeout.is_zero() {
+            return err("read_timeout", "0".into(), "> 0 s");
         }
         if l.plan_timeout.is_zero() {
             return err("plan_timeout", "0".into(), "> 0 s");

@@ -197,7 +197,10 @@ pub async fn png(
         "image/png",
         Some(&format!("{name}-{size}.png")),
         &etag,
-        Caching::Public { max_age_s: 86_400 },
+        Caching::Public {
+            max_age_s: 86_400,
+            behind_keys: !state.config.api_keys.is_empty(),
+        },
         bytes,
     ))
 }

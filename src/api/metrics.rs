@@ -126,6 +126,29 @@ fn escape(s: &str) -> String {
         .replace('\n', "\\n")
 }
 
+/// The `method` label: the standard methods by name, any other as
+/// `other`. A client may send any token as a method (each got a 405 and a
+/// series of its own, so the label set grew without bound).
+fn method_label(m: &axum::http::Method) -> String {
+    use axum::http::Method;
+    const KNOWN: [Method; 9] = [
+        Method::GET,
+        Method::HEAD,
+        Method::POST,
+        Method::PUT,
+        Method::DELETE,
+        Method::PATCH,
+        Method::OPTIONS,
+        Method::CONNECT,
+        Method::TRACE,
+    ];
+    if KNOWN.contains(m) {
+        m.as_str().to_string()
+    } else {
+        "other".to_string()
+    }
+}
+
 /// Middleware: time every request and count it under its route template
 /// (never the raw path, whose ids would explode the label set).
 pub async fn track(State(metrics): State<Metrics>, req: Request, next: Next) -> Response {
@@ -134,7 +157,7 @@ pub async fn track(State(metrics): State<Metrics>, req: Request, next: Next) -> 
         .get::<MatchedPath>()
         .map(|p| p.as_str().to_string())
         .unwrap_or_else(|| "unmatched".to_string());
-    let method = req.method().to_string();
+    let method = method_label(req.method());
     let start = Instant::now();
     let res = next.run(req).await;
     metrics.record_request(

@@ -177,7 +177,7 @@ pub fn router(state: AppState) -> Router {
         ))
         .layer(CatchPanicLayer::custom(problem::panic_response))
         .option_layer(cors)
-        .layer(RequestBodyTimeoutLayer::new(Duration::from_secs(30)))
+        .layer(RequestBodyTimeoutLayer::new(limits.read_timeout))
         .layer(RequestBodyLimitLayer::new(limits.max_body_bytes))
         .layer(DefaultBodyLimit::max(limits.max_body_bytes));
     Router::new()
@@ -281,7 +281,7 @@ where
         jobs.shutdown();
         started_tx.notify_one();
     };
-    let server = axum::serve(listener, app).with_graceful_shutdown(signal);
+    let server = serve_connections(listener, app, signal, state.config.limits.read_timeout);
     let grace = state.config.shutdown_grace;
     let result = tokio::select! {
         r = server => r.map_err(ServeError::Io),
@@ -298,6 +298,71 @@ where
     state.store.close().await;
     tracing::info!("stopped");
     result
+}
+
+/// Accept connections on `listener` and serve `app` on each (HTTP/1.1 and
+/// HTTP/2) until `signal` resolves; then stop accepting and wait for the
+/// open connections to finish their requests.
+///
+/// Not `axum::serve`: it gives hyper no timer, so hyper's header read
+/// timeout never fires, and a client that sent half a request header kept
+/// its connection (and a shutdown's whole grace period) for ever. Here a
+/// client has `read_timeout` to send its headers, as it has to send its
+/// body (`RequestBodyTimeoutLayer`).
+async fn serve_connections(
+    listener: TcpListener,
+    app: Router,
+    signal: impl Future<Output = ()>,
+    read_timeout: Duration,
+) -> std::io::Result<()> {
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+    use hyper_util::server::conn::auto::Builder;
+    use hyper_util::server::graceful::GracefulShutdown;
+    use hyper_util::service::TowerToHyperService;
+
+    let graceful = GracefulShutdown::new();
+    let mut signal = std::pin::pin!(signal);
+    loop {
+        let stream = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok((stream, _)) => stream,
+                // The peer gave up between SYN and accept: nothing to do.
+                Err(e) if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::ConnectionRefused
+                        | std::io::ErrorKind::ConnectionAborted
+                        | std::io::ErrorKind::ConnectionReset
+                ) => continue,
+                // Out of file descriptors and the like: wait instead of
+                // spinning on the same error.
+                Err(e) => {
+                    tracing::warn!(error = %e, "accept failed; retrying in 1 s");
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    continue;
+                }
+            },
+            () = &mut signal => break,
+        };
+        let _ = stream.set_nodelay(true);
+        let service = TowerToHyperService::new(app.clone());
+        let mut builder = Builder::new(TokioExecutor::new());
+        builder
+            .http1()
+            .timer(TokioTimer::new())
+            .header_read_timeout(read_timeout);
+        let conn = builder
+            .serve_connection_with_upgrades(TokioIo::new(stream), service)
+            .into_owned();
+        let conn = graceful.watch(conn);
+        tokio::spawn(async move {
+            if let Err(e) = conn.await {
+                tracing::debug!(error = %e, "connection ended with an error");
+            }
+        });
+    }
+    drop(listener);
+    graceful.shutdown().await;
+    Ok(())
 }
 
 /// Bind `config.bind`, then [`serve`].

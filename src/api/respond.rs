@@ -22,8 +22,12 @@ pub fn etag_of(bytes: &[u8]) -> String {
 pub enum Caching {
     /// Immutable for as long as it lives (plans, their renders).
     Immutable { max_age_s: u64 },
-    /// Public and fixed for this build (example maps).
-    Public { max_age_s: u64 },
+    /// Fixed for this build (example maps): public, so shared caches may
+    /// keep it, unless the server requires API keys (`behind_keys`), when a
+    /// shared cache must not hand it to clients without one (RFC 9111
+    /// §3.5: `public` lets it store a response to a request with
+    /// Authorization).
+    Public { max_age_s: u64, behind_keys: bool },
 }
 
 /// Does `If-None-Match` in `req` match `etag`?
@@ -48,7 +52,14 @@ pub fn representation(
 ) -> Response {
     let cache = match caching {
         Caching::Immutable { max_age_s } => format!("private, max-age={max_age_s}, immutable"),
-        Caching::Public { max_age_s } => format!("public, max-age={max_age_s}"),
+        Caching::Public {
+            max_age_s,
+            behind_keys: false,
+        } => format!("public, max-age={max_age_s}"),
+        Caching::Public {
+            max_age_s,
+            behind_keys: true,
+        } => format!("private, max-age={max_age_s}"),
     };
     let mut headers = HeaderMap::new();
     if let Ok(v) = HeaderValue::from_str(etag) {
@@ -96,7 +107,10 @@ mod tests {
             "image/png",
             None,
             "\"abc\"",
-            Caching::Public { max_age_s: 1 },
+            Caching::Public {
+                max_age_s: 1,
+                behind_keys: false,
+            },
             vec![1],
         );
         assert_eq!(r.status(), StatusCode::NOT_MODIFIED);
@@ -106,7 +120,10 @@ mod tests {
             "image/png",
             Some("a.png"),
             "\"abd\"",
-            Caching::Public { max_age_s: 1 },
+            Caching::Public {
+                max_age_s: 1,
+                behind_keys: false,
+            },
             vec![1],
         );
         assert_eq!(r.status(), StatusCode::OK);

@@ -16,7 +16,6 @@
 use super::config::Retention;
 use crate::jobs::db::BeginWrite;
 use chrono::{DateTime, TimeZone, Utc};
-use sqlx::postgres::PgPoolOptions;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{PgPool, Row, SqlitePool};
 use std::path::Path;
@@ -177,11 +176,7 @@ impl Store {
 
     /// The plan tables in PostgreSQL at `url`, shared by every replica.
     pub async fn open_postgres(url: &str, retention: Retention) -> Result<Self, StoreError> {
-        let pool = PgPoolOptions::new()
-            .max_connections(8)
-            .acquire_timeout(Duration::from_secs(10))
-            .connect(url)
-            .await?;
+        let pool = crate::jobs::db::postgres_pool(url, 8).await?;
         // Replicas starting together race on CREATE IF NOT EXISTS (it is
         // not atomic in PostgreSQL): serialise them on an advisory lock.
         let mut tx = pool.begin().await?;

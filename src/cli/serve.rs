@@ -60,6 +60,10 @@ pub struct ServeArgs {
     /// slot before it is refused with 503).
     #[arg(long, default_value_t = 30.0)]
     plan_timeout_s: f64,
+    /// Seconds a client may take to send a request's headers, and again
+    /// its body.
+    #[arg(long, default_value_t = 30.0)]
+    read_timeout_s: f64,
     /// Plans running at once (default: the number of cores).
     #[arg(long)]
     cpu_slots: Option<usize>,
@@ -176,6 +180,7 @@ fn config(a: &ServeArgs) -> Result<ServiceConfig, CliError> {
             cpu_slots: a.cpu_slots.unwrap_or(defaults.cpu_slots),
             cpu_queue: a.cpu_queue,
             retry_after_s: defaults.retry_after_s,
+            read_timeout: seconds("--read-timeout-s", a.read_timeout_s, 3600.0)?,
         },
         retention: Retention {
             ttl: seconds("--ttl-hours", a.ttl_hours * 3600.0, 3600.0 * 24.0 * 3650.0).map_err(

@@ -247,16 +247,36 @@ fn schema(blob: &str) -> String {
 /// newest was being replaced when the process died.
 const CHECKPOINTS_KEPT: i64 = 2;
 
+/// A PostgreSQL pool of up to `max` connections at `url`, opened after one
+/// plain connection that says why the server cannot be reached: the pool's
+/// own first connection retries until its 10 s acquire timeout and then
+/// reports only "pool timed out while waiting for an open connection",
+/// hiding a refused connection, an unknown host or a wrong password.
+pub(crate) async fn postgres_pool(url: &str, max: u32) -> Result<sqlx::PgPool, sqlx::Error> {
+    use sqlx::Connection;
+    const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+    let probe = tokio::time::timeout(CONNECT_TIMEOUT, sqlx::PgConnection::connect(url))
+        .await
+        .map_err(|_| {
+            sqlx::Error::Io(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                format!("no answer from the database server within {CONNECT_TIMEOUT:?}"),
+            ))
+        })??;
+    let _ = probe.close().await;
+    PgPoolOptions::new()
+        .max_connections(max)
+        .acquire_timeout(CONNECT_TIMEOUT)
+        .connect(url)
+        .await
+}
+
 impl JobDb {
     /// Open `url`: `sqlite://PATH` (created if missing, WAL) or
     /// `postgres://…`.
     pub async fn connect(url: &str) -> Result<JobDb, JobError> {
         if url.starts_with("postgres://") || url.starts_with("postgresql://") {
-            let pool = PgPoolOptions::new()
-                .max_connections(16)
-                .acquire_timeout(Duration::from_secs(10))
-                .connect(url)
-                .await?;
+            let pool = postgres_pool(url, 16).await?;
             Ok(JobDb::Postgres(pool))
         } else if url.starts_with("sqlite:") {
             let opts = SqliteConnectOptions::from_str(url)

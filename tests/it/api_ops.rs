@@ -90,6 +90,20 @@ async fn metrics_count_requests_by_route_and_status() {
         .send()
         .await
         .unwrap();
+    // Methods outside the standard set share one label value, whatever
+    // token the client sends (each made a series of its own).
+    for m in ["XQZ", "FROB"] {
+        let r = app
+            .client
+            .request(
+                reqwest::Method::from_bytes(m.as_bytes()).unwrap(),
+                app.url("/healthz"),
+            )
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 405);
+    }
     let r = app.client.get(app.url("/metrics")).send().await.unwrap();
     assert!(
         r.headers()["content-type"]
@@ -105,7 +119,17 @@ async fn metrics_count_requests_by_route_and_status() {
         "{text}"
     );
     assert!(text.contains("anistitch_http_requests_total{route=\"/v1/examples/{file}\",method=\"GET\",status=\"404\"} 1\n"), "{text}");
-    assert!(text.contains("anistitch_http_request_duration_seconds_count{route=\"/healthz\"} 3\n"));
+    assert!(
+        text.contains(
+            "anistitch_http_requests_total{route=\"/healthz\",method=\"other\",status=\"405\"} 2\n"
+        ),
+        "{text}"
+    );
+    assert!(!text.contains("XQZ") && !text.contains("FROB"), "{text}");
+    assert!(
+        text.contains("anistitch_http_request_duration_seconds_count{route=\"/healthz\"} 5\n"),
+        "{text}"
+    );
     assert!(text.contains("# TYPE anistitch_cpu_queue_depth gauge\nanistitch_cpu_queue_depth 0\n"));
     assert!(text.contains("anistitch_plans_total{outcome=\"created\"}"));
     // Every sample line is `name{labels} value` with a numeric value.
@@ -207,6 +231,17 @@ async fn api_keys_guard_v1_only() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200);
+    // A key-guarded map is not for shared caches: `public` would let one
+    // store it and hand it to clients without a key (RFC 9111 §3.5).
+    let r = app
+        .client
+        .get(app.url("/v1/examples/flat.png?size=8"))
+        .bearer_auth(&key)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["cache-control"], "private, max-age=86400");
     for open in ["/healthz", "/readyz", "/metrics", "/openapi.json", "/docs/"] {
         let r = app.client.get(app.url(open)).send().await.unwrap();
         assert_eq!(r.status(), 200, "{open} must stay open");
@@ -288,6 +323,20 @@ fn bad_serve_flags_exit_2() {
         &["serve", "--plan-timeout-s", "NaN"],
         "--plan-timeout-s",
     );
+    // An unreachable database: the cause, not the pool's "timed out".
+    let e = crate::support::cli_err(
+        dir.path(),
+        &[
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--database",
+            "postgres://nobody@127.0.0.1:1/none",
+        ],
+        "--database",
+    );
+    assert!(e.to_lowercase().contains("refused"), "{e}");
+    assert!(!e.contains("pool timed out"), "{e}");
     let e = crate::support::cli_err(dir.path(), &["serve", "--api-keys", "short"], "--api-keys");
     assert!(e.contains("a key of 5 characters is too short"), "{e}");
     // Keys asked for but none given: refused, not served open.
@@ -353,4 +402,54 @@ fn bad_serve_flags_exit_2() {
         &["serve", "--bind", "127.0.0.1:0", "--data", "plain-file"],
         "--data",
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_never_finishes_its_headers_is_cut_off() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let app = spawn_app(|c| {
+        c.limits.read_timeout = std::time::Duration::from_secs(1);
+        c.shutdown_grace = std::time::Duration::from_secs(30);
+    })
+    .await;
+    // Open examples stay public (and cacheable) without keys.
+    let r = app
+        .client
+        .get(app.url("/v1/examples/flat.png?size=8"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["cache-control"], "public, max-age=86400");
+    let addr = app.base.trim_start_matches("http://").to_string();
+    let half = |addr: String| async move {
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        s.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+            .await
+            .unwrap();
+        s
+    };
+    // Half a header: the server closes the connection after the read
+    // timeout (it used to keep it for ever).
+    let mut s = half(addr.clone()).await;
+    let t0 = std::time::Instant::now();
+    let mut buf = Vec::new();
+    // End of stream or a reset: closed either way.
+    let _ = tokio::time::timeout(std::time::Duration::from_secs(20), s.read_to_end(&mut buf))
+        .await
+        .expect("the server must close a connection whose headers never end");
+    assert!(
+        t0.elapsed() >= std::time::Duration::from_millis(900),
+        "closed after {:?}, before the read timeout: {:?}",
+        t0.elapsed(),
+        String::from_utf8_lossy(&buf)
+    );
+    // A complete request on a fresh connection is still answered.
+    let r = app.client.get(app.url("/healthz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    // And such a client does not hold a shutdown for its whole grace
+    // (30 s here): the stop ends within the read timeout.
+    let _held = half(addr).await;
+    tokio::time::timeout(std::time::Duration::from_secs(15), app.stop())
+        .await
+        .expect("shutdown must not wait for a client that never sends its request");
 }
