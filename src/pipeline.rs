@@ -529,6 +529,31 @@ impl Default for CalibrationConfig {
     }
 }
 
+/// Fewest points [`calibrate`] measures with. The standard map is
+/// 100 × 100 mm and the neighbour radius 5 mm: below about 1 000 points the
+/// mean spacing (3.2 mm at 1 000) nears the radius, most points have no
+/// neighbour to stitch to, and the table stops depending on ω (measured:
+/// SCR 0.985–1.025 for every ω at 400 points, non-monotone at 600–800; the
+/// default α, β row rises steadily from 1 000 on).
+pub const MIN_CALIBRATION_POINTS: usize = 1000;
+
+impl CalibrationConfig {
+    /// The point count's lower bound ([`MIN_CALIBRATION_POINTS`]); the
+    /// rest is checked as any plan's parameters.
+    pub fn check_points(&self) -> Result<(), PlanError> {
+        if self.points < MIN_CALIBRATION_POINTS {
+            return Err(PlanError::Invalid {
+                field: "points",
+                message: format!(
+                    "{} is below the {MIN_CALIBRATION_POINTS} points a calibration needs: on its 100 × 100 mm map fewer leave most points farther apart than the 5 mm neighbour radius, and the table would not depend on ω",
+                    self.points
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
 impl CalibrationTable {
     /// ω for a target SCR at (α, β) by interpolation on the table's
     /// monotone part (None when out of range or (α, β) not in the table).
@@ -550,6 +575,7 @@ pub fn calibrate(
     cancel: &AtomicBool,
 ) -> Result<CalibrationTable, PlanError> {
     let fabric = FabricSize::default();
+    cfg.check_points()?;
     for &(a, b) in &cfg.alpha_beta {
         PlanParams {
             alpha: a,

@@ -4,7 +4,7 @@
 //! Only argument parsing and file writing; the measuring is
 //! `anistitch::pipeline::calibrate`.
 
-use super::{CliError, CliResult, check_outputs, write_output};
+use super::{CliError, CliResult, OutputKind, check_outputs, write_output};
 use anistitch::pipeline::{self, CalibrationConfig, Planner, SamplingMethod};
 use clap::Args;
 use std::path::PathBuf;
@@ -15,7 +15,8 @@ pub struct CalibrateArgs {
     /// Where to store the table (JSON).
     #[arg(long, default_value = "calibration.json")]
     out: PathBuf,
-    /// Points on the standard map.
+    /// Points on the standard map (at least 1000: fewer leave the table
+    /// independent of ω).
     #[arg(long, default_value_t = 3000)]
     points: usize,
     /// Planner: tree or tsp.
@@ -24,6 +25,7 @@ pub struct CalibrateArgs {
     /// Sampling: cvt, stratified or dither.
     #[arg(long, default_value = "cvt")]
     sampling: String,
+    /// Seed of the sampling (the same seed gives the same table).
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
@@ -43,7 +45,7 @@ pub fn run(a: CalibrateArgs) -> CliResult {
         ..Default::default()
     };
     // Before the minutes of planning, not after them.
-    check_outputs(&[("--out", Some(&a.out))])?;
+    check_outputs(&[("--out", Some(&a.out), OutputKind::Json)])?;
     let table =
         pipeline::calibrate(&cfg, &AtomicBool::new(false)).map_err(super::plan::plan_error)?;
     let mut bytes = serde_json::to_vec_pretty(&table).expect("table serialises");

@@ -66,7 +66,10 @@ pub fn run(a: InspectArgs) -> CliResult {
     };
     limits.validate().map_err(|e| CliError::new("--hoop", e))?;
     let bytes = read_input("FILE", &a.file)?;
-    let design = dst::read(&bytes).map_err(|e| CliError::new("FILE", e))?;
+    // A body without its END record is described, and the finding says
+    // so, rather than refused: what a machine makes of such a file is
+    // exactly what inspect is asked.
+    let design = dst::read_salvaging(&bytes).map_err(|e| CliError::new("FILE", e))?;
     let machine = design.machine_events(trim_jumps);
     let mut report = safety::report(&machine, &limits, trim_jumps);
     // Size and hoop are the frame's travel, jumps and all (the events
@@ -95,7 +98,8 @@ pub fn run(a: InspectArgs) -> CliResult {
             "file": a.file.display().to_string(),
             "bytes": bytes.len(),
             "header": design.header,
-            "records": design.records.len() + 1,
+            "records": design.record_total(),
+            "has_end": design.has_end,
             "record_counts": counts,
             "trailing_bytes": design.trailing_bytes,
             "report": report,
@@ -126,14 +130,24 @@ pub fn run(a: InspectArgs) -> CliResult {
         n(h.ax),
         n(h.ay)
     );
-    println!(
-        "records:        {} incl. END ({} stitch, {} jump, {} colour change), {} bytes after END",
-        design.records.len() + 1,
-        counts.stitch_records,
-        counts.jump_records,
-        counts.color_changes,
-        design.trailing_bytes
-    );
+    if design.has_end {
+        println!(
+            "records:        {} incl. END ({} stitch, {} jump, {} colour change), {} bytes after END",
+            design.record_total(),
+            counts.stitch_records,
+            counts.jump_records,
+            counts.color_changes,
+            design.trailing_bytes
+        );
+    } else {
+        println!(
+            "records:        {} and NO END record ({} stitch, {} jump, {} colour change)",
+            design.record_total(),
+            counts.stitch_records,
+            counts.jump_records,
+            counts.color_changes
+        );
+    }
     println!(
         "needle path:    {} stitches, {} jumps, {} trims (runs of >= {} jumps), {} colour changes",
         report.stitches, report.jumps, report.trims, a.trim_jumps, report.color_changes

@@ -293,30 +293,84 @@ fn directory_of(path: &Path) -> &Path {
     }
 }
 
-/// Refuse a PNG output whose name says another format (`--render x.dst`
-/// replaced a machine file with a picture; `x.jpg` would lie about what
-/// it holds). A name without an extension is the user's choice.
-pub fn check_png_name(arg: &str, path: Option<&Path>) -> CliResult {
-    if let Some(ext) = path
+/// What a command writes to an output path, for the name check of
+/// [`check_outputs`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputKind {
+    Png,
+    Json,
+    Csv,
+    Dst,
+}
+
+impl OutputKind {
+    fn extension(self) -> &'static str {
+        match self {
+            OutputKind::Png => "png",
+            OutputKind::Json => "json",
+            OutputKind::Csv => "csv",
+            OutputKind::Dst => "dst",
+        }
+    }
+    fn what(self) -> &'static str {
+        match self {
+            OutputKind::Png => "a PNG",
+            OutputKind::Json => "JSON",
+            OutputKind::Csv => "CSV",
+            OutputKind::Dst => "DST",
+        }
+    }
+}
+
+/// Extensions of the files this tool reads and writes: an output named
+/// with another kind's is a mistake, whatever the command.
+const KNOWN_EXTENSIONS: [&str; 8] = ["png", "json", "csv", "dst", "pes", "exp", "jef", "svg"];
+
+/// Refuse an output whose name says another format: `--render x.dst`
+/// replaced a machine file with a picture, and `sample --out o.png` wrote
+/// CSV into a `.png`. A picture must be named `.png` (`x.jpg` would lie
+/// about what it holds); a text output may have any name except another
+/// known kind's (`points.txt` is fine). A name without an extension is the
+/// user's choice.
+pub fn check_output_name(arg: &str, path: Option<&Path>, kind: OutputKind) -> CliResult {
+    let Some(ext) = path
         .and_then(|p| p.extension())
         .map(|e| e.to_string_lossy().to_lowercase())
-        && ext != "png"
-    {
+    else {
+        return Ok(());
+    };
+    let wrong = match kind {
+        OutputKind::Png => ext != "png",
+        _ => ext != kind.extension() && KNOWN_EXTENSIONS.contains(&ext.as_str()),
+    };
+    if wrong {
         return Err(CliError::new(
             arg,
-            format!("writes a PNG; name the file .png, not .{ext}"),
+            format!(
+                "writes {}; name the file .{}, not .{ext}",
+                kind.what(),
+                kind.extension()
+            ),
         ));
     }
     Ok(())
 }
 
-/// [`check_writable`] for each output a command will write, before the
-/// work, and that no two of them name the same file (`--render` equal to
+/// [`check_output_name`] for a PNG output of a command that has no other.
+pub fn check_png_name(arg: &str, path: Option<&Path>) -> CliResult {
+    check_output_name(arg, path, OutputKind::Png)
+}
+
+/// [`check_output_name`] and [`check_writable`] for each output a command
+/// will write, before the work, and that no two of them name the same file (`--render` equal to
 /// `--out` replaced result.json with the PNG). A device or pipe may be
 /// shared (`/dev/null` for both).
-pub fn check_outputs(outputs: &[(&str, Option<&Path>)]) -> CliResult {
+pub fn check_outputs(outputs: &[(&str, Option<&Path>, OutputKind)]) -> CliResult {
+    for &(arg, path, kind) in outputs {
+        check_output_name(arg, path, kind)?;
+    }
     let mut seen: Vec<(&str, PathBuf)> = Vec::new();
-    for &(arg, path) in outputs {
+    for &(arg, path, _) in outputs {
         let Some(path) = path else { continue };
         check_writable(arg, path)?;
         check_not_input(arg, path)?;

@@ -5,7 +5,7 @@
 //! `anistitch::pipeline`. Every bad argument is a one-line [`CliError`]
 //! naming it (exit status 2).
 
-use super::{CliError, CliResult, check_outputs, read_input, write_output};
+use super::{CliError, CliResult, OutputKind, check_outputs, read_input, write_output};
 use anistitch::export::{ExportConfig, Format, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
 use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
@@ -288,13 +288,11 @@ pub fn run(a: PlanArgs) -> CliResult {
             super::note_input(arg, p);
         }
     }
-    super::check_png_name("--preview", a.preview.as_deref())?;
-    super::check_png_name("--reversed-map", a.reversed_map.as_deref())?;
     check_outputs(&[
-        ("--out", Some(&a.out)),
-        ("--preview", a.preview.as_deref()),
-        ("--reversed-map", a.reversed_map.as_deref()),
-        ("--dst", a.dst.as_deref()),
+        ("--out", Some(&a.out), OutputKind::Json),
+        ("--preview", a.preview.as_deref(), OutputKind::Png),
+        ("--reversed-map", a.reversed_map.as_deref(), OutputKind::Png),
+        ("--dst", a.dst.as_deref(), OutputKind::Dst),
     ])?;
     let cancel = AtomicBool::new(false);
     let doc = match (&a.points_csv, a.points) {

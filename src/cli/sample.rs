@@ -5,7 +5,9 @@
 //! y down) and optionally a preview PNG, and prints a summary. Nothing is
 //! computed here that the library does not already offer.
 
-use super::{CliError, CliResult, check_outputs, progress_bar, read_input, write_output};
+use super::{
+    CliError, CliResult, OutputKind, check_outputs, progress_bar, read_input, write_output,
+};
 use anistitch::maps::{DecodeLimits, DensityMap, FabricSize, examples};
 use anistitch::sampling::{self, SampleConfig, SampleError, SamplingMethod};
 use clap::Args;
@@ -146,8 +148,10 @@ pub fn run(a: SampleArgs) -> CliResult {
     let (density, note) = DensityMap::from_png_noted(&bytes, fabric, &DecodeLimits::default())
         .map_err(|e| CliError::new("--density", e))?;
     super::print_note("--density", note);
-    super::check_png_name("--preview", a.preview.as_deref())?;
-    check_outputs(&[("--out", Some(&a.out)), ("--preview", a.preview.as_deref())])?;
+    check_outputs(&[
+        ("--out", Some(&a.out), OutputKind::Csv),
+        ("--preview", a.preview.as_deref(), OutputKind::Png),
+    ])?;
     let cfg = SampleConfig {
         method,
         points,

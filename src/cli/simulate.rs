@@ -15,7 +15,7 @@ use anistitch::sim::{
 };
 use clap::{Args, ValueEnum};
 
-use super::{CliError, CliResult, check_outputs, read_input, write_output};
+use super::{CliError, CliResult, OutputKind, check_outputs, read_input, write_output};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum ScenarioArg {
@@ -60,10 +60,10 @@ pub struct SimulateArgs {
     /// Particles per side of the lattice.
     #[arg(long, default_value_t = 30)]
     lattice: i64,
-    /// Base spring stiffness k_b (N/m).
+    /// Base spring stiffness k_b (N/m; default 100).
     #[arg(long)]
     k_base: Option<f64>,
-    /// Scale of the maps' contribution k_m (N/m).
+    /// Scale of the maps' contribution k_m (N/m; default 400).
     #[arg(long)]
     k_map: Option<f64>,
     #[arg(long, value_enum, default_value = "newton")]
@@ -152,6 +152,19 @@ pub fn run(a: SimulateArgs) -> CliResult {
             ));
         }
     }
+    // The default model with no preferred direction is k_m = ρ whatever
+    // ω (ω only moves thread between directions), so --omega would be
+    // ignored there too.
+    // (An ω outside [0, 1] is refused with its range further on.)
+    if a.direction.is_none()
+        && a.omega.is_some_and(|w| (0.0..=1.0).contains(&w))
+        && matches!(a.stiffness, StiffnessArg::Default)
+    {
+        return Err(CliError::new(
+            "--omega",
+            "has no effect without --direction under --stiffness default (with no preferred direction every spring gets k_m = ρ whatever ω); give a direction map, choose --stiffness thesis, or leave it out",
+        ));
+    }
     let mut cloth = ClothSpec {
         lattice,
         ..ClothSpec::default()
@@ -179,8 +192,10 @@ pub fn run(a: SimulateArgs) -> CliResult {
         SolverArg::Newton => SolverKind::Newton,
         SolverArg::Stepping => SolverKind::Stepping,
     };
-    super::check_png_name("--render", a.render.as_deref())?;
-    check_outputs(&[("--out", Some(&a.out)), ("--render", a.render.as_deref())])?;
+    check_outputs(&[
+        ("--out", Some(&a.out), OutputKind::Json),
+        ("--render", a.render.as_deref(), OutputKind::Png),
+    ])?;
     let t0 = Instant::now();
     let result = sim::simulate(&input).map_err(sim_error)?;
     let solve_time = t0.elapsed().as_secs_f64();

@@ -319,6 +319,17 @@ pub struct DstDesign {
     pub records: Vec<DstRecord>,
     /// Bytes after the END record (a `0x1A` trailer is common).
     pub trailing_bytes: usize,
+    /// Whether the body ends with the END record 00 00 F3. Only
+    /// [`read_salvaging`] returns a design without one.
+    pub has_end: bool,
+}
+
+/// Whether a body without its END record is an error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum EndRecord {
+    Required,
+    /// Read to the end of the file (whole records only).
+    Optional,
 }
 
 /// Why a DST file was refused.
@@ -355,6 +366,19 @@ pub enum DstReadError {
 /// variants (CR or LF separators, missing fields, extension fields, a
 /// missing 0x1A, space or NUL padding, an `ST` that disagrees). Never panics.
 pub fn read(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
+    read_with(bytes, EndRecord::Required)
+}
+
+/// As [`read`], except that a body of whole records without the END
+/// record is read to the end of the file (`has_end` false) instead of
+/// refused: some generators and truncated copies leave it out, and a tool
+/// that reports what a machine will do must still say what is there.
+/// Every other structural error is refused as by `read`.
+pub fn read_salvaging(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
+    read_with(bytes, EndRecord::Optional)
+}
+
+fn read_with(bytes: &[u8], end: EndRecord) -> Result<DstDesign, DstReadError> {
     if bytes.len() < HEADER_LEN + 3 {
         return Err(DstReadError::TooShort { len: bytes.len() });
     }
@@ -379,6 +403,7 @@ pub fn read(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
                 header,
                 records,
                 trailing_bytes: trailing,
+                has_end: true,
             });
         } else if r[2] & 0xC3 == 0xC3 {
             DstCommand::ColorChange
@@ -397,6 +422,14 @@ pub fn read(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
             len: bytes.len(),
             index: records.len(),
             offset: HEADER_LEN + 3 * records.len(),
+        });
+    }
+    if end == EndRecord::Optional {
+        return Ok(DstDesign {
+            header,
+            records,
+            trailing_bytes: 0,
+            has_end: false,
         });
     }
     Err(DstReadError::MissingEnd {
@@ -514,6 +547,11 @@ pub struct RecordCounts {
 }
 
 impl DstDesign {
+    /// Records in the file, the END record included when there is one.
+    pub fn record_total(&self) -> usize {
+        self.records.len() + usize::from(self.has_end)
+    }
+
     /// The bounding box (min x, min y, max x, max y, machine units, +y up)
     /// of every position the frame is driven to, record by record: a run of
     /// jump records collapses to one event in `machine_events`, so a frame
@@ -632,12 +670,23 @@ impl DstDesign {
         let mut f = Vec::new();
         let h = &self.header;
         let c = self.record_counts();
-        let with_end = self.records.len() as i64 + 1;
+        let with_end = self.record_total() as i64;
+        if !self.has_end {
+            f.push(format!(
+                "the body has no END record 00 00 F3: it stops after record {}, where a machine may refuse the file or stop without ending the design",
+                self.records.len()
+            ));
+        }
         if let Some(st) = h.st
             && st != with_end
         {
             f.push(format!(
-                "ST says {st}, the file has {with_end} records including END"
+                "ST says {st}, the file has {with_end} records{}",
+                if self.has_end {
+                    " including END"
+                } else {
+                    " and no END"
+                }
             ));
         }
         if let Some(co) = h.co
@@ -1018,6 +1067,24 @@ mod tests {
         // Whole records but no END.
         let e = read(&ok[..ok.len() - 3]).unwrap_err();
         assert_eq!(e, DstReadError::MissingEnd { records: 2 });
+        // Salvaged: both records, no END, and the finding says so; a cut
+        // inside a record is still refused.
+        let d = read_salvaging(&ok[..ok.len() - 3]).unwrap();
+        assert_eq!(
+            (d.records.len(), d.has_end, d.record_total()),
+            (2, false, 2)
+        );
+        assert_eq!(d.records, read(&ok).unwrap().records);
+        assert!(
+            d.header_findings()[0].contains("no END record"),
+            "{:?}",
+            d.header_findings()
+        );
+        assert_eq!(read_salvaging(&ok).unwrap(), read(&ok).unwrap());
+        assert!(matches!(
+            read_salvaging(&ok[..ok.len() - 4]),
+            Err(DstReadError::Truncated { index: 1, .. })
+        ));
         // A record without its fixed bits.
         let mut bad = ok.clone();
         bad[HEADER_LEN + 2] = 0x00;
@@ -1111,6 +1178,7 @@ mod tests {
             header: DstHeader::default(),
             records,
             trailing_bytes: 0,
+            has_end: true,
         };
         assert_eq!(design.travel_bounds(), Some([0, 0, 1495, 50]));
         let limits = MachineLimits::default(); // a 100 × 100 mm hoop

@@ -664,6 +664,21 @@ impl JobRunner for CalibrateJob {
                 e.with_limit(limit)
             })?;
         }
+        req.config().check_points().map_err(|e| {
+            let message = match e {
+                PlanError::Invalid { message, .. } => message,
+                other => other.to_string(),
+            };
+            JobError::out_of_limit(
+                "points",
+                format!(
+                    "{}..={}",
+                    crate::pipeline::MIN_CALIBRATION_POINTS,
+                    crate::pipeline::MAX_POINTS
+                ),
+                message,
+            )
+        })?;
         PlanParams {
             points: req.points,
             sampling: req.sampling,

@@ -62,6 +62,40 @@ fn plan_json_is_byte_identical_for_the_same_seed() {
 }
 
 #[test]
+fn calibrate_refuses_too_few_points_and_writes_a_table_that_follows_omega() {
+    let dir = scratch();
+    let d = dir.path();
+    let e = cli_err(
+        d,
+        &["calibrate", "--points", "300", "--out", "c.json"],
+        "--points",
+    );
+    assert!(e.contains("below the 1000 points"), "{e}");
+    assert!(!d.join("c.json").exists());
+    cli_ok(d, &["calibrate", "--points", "1000", "--out", "c.json"]);
+    let table = json(d, "c.json");
+    // The default (α, β) row: SCR grows with ω, the weight of alignment
+    // in the cost, from near 0 to near 1 (at 400 points every ω gave
+    // 0.99–1.03).
+    let rows: Vec<&serde_json::Value> = table["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| {
+            r["alpha"] == table["rows"][0]["alpha"] && r["beta"] == table["rows"][0]["beta"]
+        })
+        .collect();
+    let scr = |omega: f64| {
+        rows.iter()
+            .find(|r| (r["omega"].as_f64().unwrap() - omega).abs() < 1e-9)
+            .and_then(|r| r["scr"].as_f64())
+            .unwrap()
+    };
+    assert!(scr(0.0) < 0.2 && scr(1.0) > 0.8, "{rows:?}");
+    assert!(scr(0.0) < scr(0.5) && scr(0.5) < scr(1.0), "{rows:?}");
+}
+
+#[test]
 fn points_csv_is_read_with_or_without_header() {
     let d = scratch();
     let dir = d.path();

@@ -276,3 +276,96 @@ fn points_of_the_smallest_fabric_stay_strictly_inside_and_distinct() {
         assert_eq!(keys.len(), pts.len(), "{method}: coincident points");
     }
 }
+
+#[test]
+fn text_outputs_named_as_another_kind_are_refused_before_the_work() {
+    // `sample --out o.png` wrote CSV into a .png while the picture
+    // outputs already refused a wrong name; now every output's name is
+    // checked against what it holds, before anything is read or written.
+    let dir = scratch();
+    let d = dir.path();
+    cli_ok(
+        d,
+        &["maps", "example", "flat", "--size", "16", "--out", "ok.png"],
+    );
+    let plan = |out: &'static str, extra: &[&'static str]| {
+        let mut v = vec![
+            "plan",
+            "--density",
+            "ok.png",
+            "--points",
+            "10",
+            "--planner",
+            "tree",
+            "--out",
+            out,
+        ];
+        v.extend_from_slice(extra);
+        v
+    };
+    for (args, arg, what) in [
+        (
+            vec![
+                "sample",
+                "--density",
+                "ok.png",
+                "--points",
+                "10",
+                "--out",
+                "o.png",
+            ],
+            "--out",
+            "writes CSV; name the file .csv, not .png",
+        ),
+        (
+            vec![
+                "simulate",
+                "--scenario",
+                "cloth",
+                "--lattice",
+                "4",
+                "--out",
+                "r.dst",
+            ],
+            "--out",
+            "writes JSON; name the file .json, not .dst",
+        ),
+        (
+            vec!["calibrate", "--out", "table.png"],
+            "--out",
+            "writes JSON",
+        ),
+        (plan("p.csv", &[]), "--out", "writes JSON"),
+        (
+            plan("p.json", &["--preview", "p.jpg"]),
+            "--preview",
+            "writes a PNG",
+        ),
+    ] {
+        let e = cli_err(d, &args, arg);
+        assert!(e.contains(what), "{args:?}: {e}");
+    }
+    for f in ["o.png", "r.dst", "table.png", "p.csv", "p.json"] {
+        assert!(!d.join(f).exists(), "{f} was written");
+    }
+    // Any other name for a text output is the user's choice.
+    cli_ok(
+        d,
+        &[
+            "sample",
+            "--density",
+            "ok.png",
+            "--points",
+            "10",
+            "--out",
+            "points.txt",
+        ],
+    );
+    assert!(
+        std::fs::read_to_string(d.join("points.txt"))
+            .unwrap()
+            .lines()
+            .count()
+            >= 10
+    );
+}

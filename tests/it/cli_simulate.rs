@@ -177,14 +177,14 @@ fn simulate_bad_input_exits_2() {
             "--scenario",
             "table",
             "--out",
-            "same.png",
+            "same",
             "--render",
-            "sub/../same.png",
+            "sub/../same",
         ],
         "--render",
     );
     assert!(e.contains("--out"), "{e}");
-    assert!(!dir.path().join("same.png").exists());
+    assert!(!dir.path().join("same").exists());
     // What only acts on embroidery is refused without a density map, not
     // ignored.
     for extra in [
@@ -196,6 +196,39 @@ fn simulate_bad_input_exits_2() {
         let e = cli_err(dir.path(), &with(&extra), extra[0]);
         assert!(e.contains("without --density"), "{e}");
     }
+    // ω without a direction map under the default model, where every
+    // spring gets k_m = ρ whatever ω: refused; under the thesis model it
+    // acts (k_m = ω ρ) and is taken.
+    let e = cli_err(
+        dir.path(),
+        &with(&["--density", "d.png", "--omega", "0.5"]),
+        "--omega",
+    );
+    assert!(e.contains("without --direction"), "{e}");
+    let stiffness = |omega: &'static str, out: &'static str| {
+        cli_ok(
+            dir.path(),
+            &[
+                "simulate",
+                "--scenario",
+                "cloth",
+                "--lattice",
+                "8",
+                "--density",
+                "d.png",
+                "--stiffness",
+                "thesis",
+                "--omega",
+                omega,
+                "--out",
+                out,
+            ],
+        );
+        read_json(&dir.path().join(out))["spring_stiffness"]["max"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(stiffness("1", "w1.json") > stiffness("0", "w0.json"));
     // Maps of the wrong kind.
     cli_err(dir.path(), &with(&["--direction", "d.png"]), "--direction");
     cli_err(dir.path(), &with(&["--density", "n.png"]), "--density");

@@ -218,19 +218,22 @@ fn no_command_writes_over_its_own_input() {
     let dst = std::fs::read(d.join("f.dst")).unwrap();
     // inspect reads a DST whatever its name.
     std::fs::write(d.join("dst-bytes.png"), &dst).unwrap();
+    // A map without an extension: a text output may take its name (the
+    // name check allows it), so only the input check stands in the way.
+    std::fs::write(d.join("dmap"), &map).unwrap();
     for (args, arg) in [
         (plan50("o.json", &["--preview", "d.png"]), "--preview"),
         (
             vec![
                 "plan",
                 "--density",
-                "./d.png",
+                "./dmap",
                 "--planner",
                 "tree",
                 "--points",
                 "50",
                 "--out",
-                "d.png",
+                "dmap",
             ],
             "--out",
         ),
@@ -238,11 +241,11 @@ fn no_command_writes_over_its_own_input() {
             vec![
                 "sample",
                 "--density",
-                "d.png",
+                "dmap",
                 "--points",
                 "50",
                 "--out",
-                "d.png",
+                "dmap",
             ],
             "--out",
         ),
@@ -275,6 +278,7 @@ fn no_command_writes_over_its_own_input() {
         assert!(e.contains("input"), "{args:?}: {e}");
     }
     assert_eq!(std::fs::read(d.join("d.png")).unwrap(), map);
+    assert_eq!(std::fs::read(d.join("dmap")).unwrap(), map);
     assert_eq!(std::fs::read(d.join("p.json")).unwrap(), plan_bytes);
     assert_eq!(std::fs::read(d.join("f.dst")).unwrap(), dst);
     // Nor DST bytes under another format's name.
@@ -410,6 +414,35 @@ fn bad_input_exits_2_with_a_clear_message() {
     // Truncated DST: inside a record, and before the header ends.
     std::fs::write(d.join("cut.dst"), &good[..good.len() - 4]).unwrap();
     cli_err(d, &["inspect", "cut.dst"], "truncated");
+    // Whole records without the END record: described, and said.
+    let design = anistitch::export::dst::read(&good).unwrap();
+    let no_end = &good[..good.len() - design.trailing_bytes - 3];
+    std::fs::write(d.join("no-end.dst"), no_end).unwrap();
+    let whole = cli_ok(d, &["inspect", "good.dst"]);
+    let salvaged = cli_ok(d, &["inspect", "no-end.dst"]);
+    let line = |out: &str, key: &str| {
+        out.lines()
+            .find(|l| l.starts_with(key))
+            .unwrap_or_else(|| panic!("no {key} in {out}"))
+            .to_string()
+    };
+    assert_eq!(
+        line(&salvaged, "needle path:"),
+        line(&whole, "needle path:")
+    );
+    assert!(salvaged.contains("NO END record"), "{salvaged}");
+    assert!(
+        salvaged.contains("header note:    the body has no END record 00 00 F3"),
+        "{salvaged}"
+    );
+    assert!(!whole.contains("no END record"), "{whole}");
+    let v: serde_json::Value =
+        serde_json::from_str(&cli_ok(d, &["inspect", "no-end.dst", "--json"])).unwrap();
+    assert_eq!(v["has_end"], false);
+    assert_eq!(
+        v["records"].as_u64().unwrap() as usize,
+        design.records.len()
+    );
     std::fs::write(d.join("short.dst"), &good[..300]).unwrap();
     cli_err(
         d,

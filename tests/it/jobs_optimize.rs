@@ -254,7 +254,7 @@ async fn calibrate_job_writes_the_table() {
     let app = spawn_app(|c| c.jobs = fast_config()).await;
     let res = post(
         &app,
-        json!({"kind": "calibrate", "points": 300, "omegas": [0.0, 1.0], "alpha_beta": [[2.0, 1.5]]}),
+        json!({"kind": "calibrate", "points": 1000, "omegas": [0.0, 1.0], "alpha_beta": [[2.0, 1.5]]}),
     )
     .await;
     assert_eq!(res.status(), 202, "{}", res.text().await.unwrap());
@@ -274,13 +274,13 @@ async fn calibrate_job_writes_the_table() {
         .await
         .unwrap();
     let table: anistitch::pipeline::CalibrationTable = serde_json::from_slice(&bytes).unwrap();
-    assert_eq!(table.points, 300);
+    assert_eq!(table.points, 1000);
     assert_eq!(table.rows.len(), 2);
-    // One row per requested (α, β, ω); the tree planner joins 300 points
-    // with 299 stitches, each counted aligned or not.
+    // One row per requested (α, β, ω); the tree planner joins 1000 points
+    // with 999 stitches, each counted aligned or not.
     for (row, omega) in table.rows.iter().zip([0.0, 1.0]) {
         assert_eq!((row.alpha, row.beta, row.omega), (2.0, 1.5, omega));
-        assert_eq!(row.aligned + row.unaligned, 299, "{row:?}");
+        assert_eq!(row.aligned + row.unaligned, 999, "{row:?}");
         assert!(row.scr.is_some_and(|v| v.is_finite() && v > 0.0), "{row:?}");
     }
     let res = post(&app, json!({"kind": "calibrate", "omegas": [1.5]})).await;
@@ -288,6 +288,19 @@ async fn calibrate_job_writes_the_table() {
     assert!(status == 400 || status == 422, "{status}");
     let p = problem(res, status).await;
     assert!(p.to_string().contains("omegas"), "{p}");
+    // Too few points for a table that depends on ω: refused before it
+    // is queued, with the bound.
+    let res = post(&app, json!({"kind": "calibrate", "points": 300})).await;
+    let p = problem(res, 422).await;
+    assert_eq!(p["field"], "points", "{p:#}");
+    assert!(p["limit"].as_str().unwrap().starts_with("1000..="), "{p:#}");
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("300 is below the 1000 points"),
+        "{p:#}"
+    );
     app.stop().await;
 }
 
