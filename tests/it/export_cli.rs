@@ -10,6 +10,21 @@ fn plan_json(dir: &Path, name: &str, body: &serde_json::Value) -> String {
 }
 
 /// `anistitch plan` of 50 points on d.png into `out`, then `extra`.
+/// `sample` of 50 points from d.png into `out`, then `extra`.
+fn sample50<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "sample",
+        "--density",
+        "d.png",
+        "--points",
+        "50",
+        "--out",
+        out,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
 fn plan50<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec![
         "plan",
@@ -292,20 +307,7 @@ fn no_command_writes_over_its_own_input() {
             "--render",
         ),
         (plan50("r.json", &["--preview", "r.jpg"]), "--preview"),
-        (
-            vec![
-                "sample",
-                "--density",
-                "d.png",
-                "--points",
-                "50",
-                "--out",
-                "r.csv",
-                "--preview",
-                "r.svg",
-            ],
-            "--preview",
-        ),
+        (sample50("r.csv", &["--preview", "r.svg"]), "--preview"),
     ] {
         let e = cli_err(d, &args, arg);
         assert!(e.contains("name the file .png"), "{args:?}: {e}");
@@ -368,17 +370,7 @@ fn negative_and_inapplicable_values_name_their_flag_and_limit() {
             "length",
         ),
         (
-            vec![
-                "sample",
-                "--density",
-                "d.png",
-                "--points",
-                "50",
-                "--out",
-                "s.csv",
-                "--example-px",
-                "0",
-            ],
+            sample50("s.csv", &["--example-px", "0"]),
             "--example-px",
             "example:",
         ),
