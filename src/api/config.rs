@@ -49,7 +49,9 @@ pub struct ServiceLimits {
     pub retry_after_s: u64,
     /// How long a client may take to send a request's headers, and again
     /// its body; then the connection is closed (headers) or the request
-    /// answered 400 (body).
+    /// answered 400 (body). hyper times the headers of the next request
+    /// on a kept-alive connection from the end of the last answer, so this
+    /// is also how long an idle connection stays open.
     pub read_timeout: Duration,
 }
 

@@ -61,7 +61,7 @@ pub struct ServeArgs {
     #[arg(long, default_value_t = 30.0)]
     plan_timeout_s: f64,
     /// Seconds a client may take to send a request's headers, and again
-    /// its body.
+    /// its body; also how long an idle keep-alive connection stays open.
     #[arg(long, default_value_t = 30.0)]
     read_timeout_s: f64,
     /// Plans running at once (default: the number of cores).

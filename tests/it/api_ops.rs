@@ -443,9 +443,38 @@ async fn a_client_that_never_finishes_its_headers_is_cut_off() {
         t0.elapsed(),
         String::from_utf8_lossy(&buf)
     );
-    // A complete request on a fresh connection is still answered.
-    let r = app.client.get(app.url("/healthz")).send().await.unwrap();
+    // A complete request on a fresh connection is still answered. Not on
+    // the pooled one of the first request: it has been idle for the same
+    // read timeout, which hyper also applies to idle keep-alive
+    // connections, so the server is closing it right now and a request
+    // sent on it races that close (IncompleteMessage, 4 runs in 150).
+    let fresh = reqwest::Client::builder()
+        .pool_max_idle_per_host(0)
+        .build()
+        .unwrap();
+    let r = fresh.get(app.url("/healthz")).send().await.unwrap();
     assert_eq!(r.status(), 200);
+    // That idle close, seen on the wire: a whole request is answered, then
+    // the kept-alive connection is closed once idle for the timeout.
+    let mut k = tokio::net::TcpStream::connect(addr.clone()).await.unwrap();
+    k.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let mut answer = Vec::new();
+    let _ = tokio::time::timeout(
+        std::time::Duration::from_secs(20),
+        k.read_to_end(&mut answer),
+    )
+    .await
+    .expect("the server must close an idle kept-alive connection");
+    let answer = String::from_utf8_lossy(&answer);
+    assert!(answer.starts_with("HTTP/1.1 200"), "{answer}");
+    assert!(
+        t0.elapsed() >= std::time::Duration::from_millis(900),
+        "idle connection closed after {:?}, before the read timeout",
+        t0.elapsed()
+    );
     // And such a client does not hold a shutdown for its whole grace
     // (30 s here): the stop ends within the read timeout.
     let _held = half(addr).await;

@@ -1322,6 +1322,11 @@ async fn graceful_shutdown_finishes_an_in_flight_plan() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200);
+    // Read to the end: a response still being sent is in flight, and the
+    // stop would rightly wait the whole grace period for it.
+    let plan: Value = r.json().await.unwrap();
+    // The 20 000 points slow_form asked for.
+    assert_eq!(plan["points"].as_array().map(Vec::len), Some(20_000));
     app.stop().await;
 }
 
