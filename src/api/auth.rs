@@ -86,9 +86,18 @@ pub fn parse_key_file(text: &str) -> Result<Vec<String>, String> {
     Ok(keys)
 }
 
-/// Middleware for the `/v1` routes.
+/// Is `path` under `/v1`, which keys guard?
+fn guarded(path: &str) -> bool {
+    path == "/v1" || path.starts_with("/v1/")
+}
+
+/// Middleware for the whole router: requests under `/v1` need a key. It
+/// looks at the path, not at the matched route, so that a request without
+/// a key learns nothing of what `/v1` holds: an unknown path or method
+/// there is 401 too, not 404 or 405.
 pub async fn require_key(State(keys): State<ApiKeys>, req: Request, next: Next) -> Response {
-    if !keys.enabled() || req.method() == axum::http::Method::OPTIONS {
+    if !keys.enabled() || req.method() == axum::http::Method::OPTIONS || !guarded(req.uri().path())
+    {
         return next.run(req).await;
     }
     let token = req

@@ -165,6 +165,7 @@ pub fn cpu_error(state: &AppState, e: CpuError) -> ApiError {
         (status = 200, description = "the map", content_type = "image/png", body = [u8],
          headers(("ETag" = String), ("Cache-Control" = String))),
         (status = 304, description = "not modified (If-None-Match)"),
+        (status = 412, description = "If-Match names no current representation", body = super::Problem, content_type = "application/problem+json"),
         (status = 400, description = "malformed query", body = super::Problem, content_type = "application/problem+json"),
         (status = 401, description = "missing or invalid bearer token", body = super::Problem, content_type = "application/problem+json"),
         (status = 404, description = "no such example", body = super::Problem, content_type = "application/problem+json"),

@@ -792,6 +792,7 @@ pub async fn result(
         (status = 200, description = "the artefact's bytes", content(
             ("image/png"), ("application/json"), ("application/x-dst"), ("application/octet-stream"))),
         (status = 304, description = "not modified (If-None-Match)"),
+        (status = 412, description = "If-Match names no current representation", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "API keys are on and no valid bearer token was sent", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "no such job or artefact", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "the plan stands, but its machine file breaks a machine limit and was not written (`summary.dst_refused` says which)", body = Problem, content_type = "application/problem+json"),

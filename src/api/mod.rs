@@ -129,13 +129,12 @@ impl AppState {
 pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
 
 /// The routes under `/v1`, behind the API keys.
-fn v1_routes(state: &AppState) -> Router<AppState> {
+fn v1_routes() -> Router<AppState> {
     Router::new()
         .route("/v1/examples", get(examples::list))
         .route("/v1/examples/{file}", get(examples::png))
         .merge(plans::routes())
         .merge(jobs::routes())
-        .route_layer(from_fn_with_state(state.keys.clone(), auth::require_key))
 }
 
 /// The complete application.
@@ -181,10 +180,13 @@ pub fn router(state: AppState) -> Router {
         .layer(RequestBodyLimitLayer::new(limits.max_body_bytes))
         .layer(DefaultBodyLimit::max(limits.max_body_bytes));
     Router::new()
-        .merge(v1_routes(&state))
+        .merge(v1_routes())
         .merge(open)
         .fallback(problem::not_found)
         .method_not_allowed_fallback(problem::method_not_allowed)
+        // Inside CORS (which answers preflights itself) and the problem
+        // layers; over the fallbacks too, which `route_layer` is not.
+        .layer(from_fn_with_state(state.keys.clone(), auth::require_key))
         .layer(layers)
         .with_state(state)
 }
@@ -240,6 +242,7 @@ fn cors_layer(origins: &[String]) -> Option<CorsLayer> {
             .allow_headers([
                 header::CONTENT_TYPE,
                 header::AUTHORIZATION,
+                header::IF_MATCH,
                 header::IF_NONE_MATCH,
                 REQUEST_ID,
                 HeaderName::from_static("idempotency-key"),

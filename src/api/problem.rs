@@ -71,6 +71,11 @@ pub enum ApiError {
     MethodNotAllowed { method: String },
     #[error("missing or invalid bearer token")]
     Unauthorized,
+    /// `If-Match` names no current representation (RFC 9110 §13.1.1).
+    #[error(
+        "If-Match does not match the current representation, whose ETag is {etag}; fetch it again for its ETag, or send the request without If-Match"
+    )]
+    PreconditionFailed { etag: String },
     /// CPU work is saturated: come back later.
     #[error("the server is busy: all {slots} planning slots and {queue} queue places are taken")]
     Overloaded {
@@ -122,6 +127,7 @@ impl ApiError {
             ApiError::NotFound { .. } => StatusCode::NOT_FOUND,
             ApiError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
+            ApiError::PreconditionFailed { .. } => StatusCode::PRECONDITION_FAILED,
             ApiError::Overloaded { .. } | ApiError::Unavailable { .. } => {
                 StatusCode::SERVICE_UNAVAILABLE
             }
@@ -137,6 +143,7 @@ impl ApiError {
             ApiError::NotFound { .. } => "not_found",
             ApiError::MethodNotAllowed { .. } => "method_not_allowed",
             ApiError::Unauthorized => "unauthorized",
+            ApiError::PreconditionFailed { .. } => "precondition_failed",
             ApiError::Overloaded { .. } => "overloaded",
             ApiError::Unavailable { .. } => "unavailable",
             ApiError::Internal(_) => "internal",
@@ -154,6 +161,7 @@ impl ApiError {
             }
             ApiError::UnsupportedMediaType { .. } => (Some("content-type".into()), None),
             ApiError::Unauthorized => (Some("authorization".into()), None),
+            ApiError::PreconditionFailed { .. } => (Some("if-match".into()), None),
             ApiError::Overloaded { slots, queue, .. } => {
                 (None, Some(format!("{slots} slots + {queue} queued")))
             }

@@ -1,10 +1,13 @@
 //! Responses for byte representations: media type, `Content-Disposition`
-//! filename, strong `ETag`, caching headers and `If-None-Match` → 304.
+//! filename, strong `ETag`, caching headers, `If-Match` → 412 and
+//! `If-None-Match` → 304.
 //!
 //! Not content negotiation: each representation has its own URL.
 
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+
+use super::problem::ApiError;
 
 /// A strong ETag for `bytes`: FNV-1a 64 of the content. Not a security
 /// hash; it only has to change when the bytes do.
@@ -41,7 +44,22 @@ pub fn not_modified(req: &HeaderMap, etag: &str) -> bool {
     })
 }
 
-/// A byte representation, or 304 when the client holds it already.
+/// Does `If-Match` in `req` fail for `etag`? Absent, it holds. Present,
+/// it holds when one of its tags is `*` or equals `etag` by the strong
+/// comparison (RFC 9110 §13.1.1: a weak tag never matches).
+pub fn precondition_failed(req: &HeaderMap, etag: &str) -> bool {
+    let mut values = req.get_all(header::IF_MATCH).iter().peekable();
+    if values.peek().is_none() {
+        return false;
+    }
+    !values.any(|v| {
+        v.to_str()
+            .is_ok_and(|s| s.split(',').map(str::trim).any(|t| t == "*" || t == etag))
+    })
+}
+
+/// A byte representation; 412 when `If-Match` fails, 304 when the client
+/// holds it already (evaluated in that order, RFC 9110 §13.2.2).
 pub fn representation(
     req: &HeaderMap,
     media_type: &str,
@@ -68,6 +86,18 @@ pub fn representation(
     if let Ok(v) = HeaderValue::from_str(&cache) {
         headers.insert(header::CACHE_CONTROL, v);
     }
+    if precondition_failed(req, etag) {
+        let mut res = ApiError::PreconditionFailed {
+            etag: etag.to_string(),
+        }
+        .into_response();
+        // The ETag tells the client what it should have sent; no caching
+        // headers: a 412 is not to be stored.
+        if let Ok(v) = HeaderValue::from_str(etag) {
+            res.headers_mut().insert(header::ETAG, v);
+        }
+        return res;
+    }
     if not_modified(req, etag) {
         return (StatusCode::NOT_MODIFIED, headers).into_response();
     }
@@ -93,6 +123,39 @@ mod tests {
         assert_eq!(etag_of(b""), "\"cbf29ce484222325-0\"");
         assert_eq!(etag_of(b"a"), "\"af63dc4c8601ec8c-1\"");
         assert_eq!(etag_of(b"foobar"), "\"85944171f73967e8-6\"");
+    }
+
+    #[test]
+    fn if_match_fails_only_without_a_strong_match() {
+        let with = |v: &'static str| {
+            let mut h = HeaderMap::new();
+            h.insert(header::IF_MATCH, HeaderValue::from_static(v));
+            h
+        };
+        let tag = "\"abc\"";
+        assert!(!precondition_failed(&HeaderMap::new(), tag));
+        assert!(!precondition_failed(&with("\"x\", \"abc\""), tag));
+        assert!(!precondition_failed(&with("*"), tag));
+        // RFC 9110 §13.1.1: If-Match uses the strong comparison.
+        assert!(precondition_failed(&with("W/\"abc\""), tag));
+        assert!(precondition_failed(&with("\"abd\""), tag));
+        // Evaluated before If-None-Match (§13.2.2): 412, not 304.
+        let mut h = with("\"abd\"");
+        h.insert(header::IF_NONE_MATCH, HeaderValue::from_static("\"abc\""));
+        let r = representation(
+            &h,
+            "image/png",
+            None,
+            tag,
+            Caching::Immutable { max_age_s: 1 },
+            vec![1],
+        );
+        assert_eq!(r.status(), StatusCode::PRECONDITION_FAILED);
+        assert_eq!(
+            r.headers()[header::CONTENT_TYPE],
+            "application/problem+json"
+        );
+        assert_eq!(r.headers()[header::ETAG], tag);
     }
 
     #[test]

@@ -242,6 +242,33 @@ async fn api_keys_guard_v1_only() {
         .unwrap();
     assert_eq!(r.status(), 200);
     assert_eq!(r.headers()["cache-control"], "private, max-age=86400");
+    // Without a key, nothing under /v1 is told apart: an unknown path or a
+    // method a route lacks is 401 like the rest; with the key they are the
+    // 404 and 405 they are.
+    for (method, path, keyed) in [
+        (reqwest::Method::DELETE, "/v1/examples", 405),
+        (reqwest::Method::GET, "/v1/no-such-thing", 404),
+        (reqwest::Method::GET, "/v1", 404),
+    ] {
+        let r = app
+            .client
+            .request(method.clone(), app.url(path))
+            .send()
+            .await
+            .unwrap();
+        problem(r, 401).await;
+        let r = app
+            .client
+            .request(method, app.url(path))
+            .bearer_auth(&key)
+            .send()
+            .await
+            .unwrap();
+        problem(r, keyed).await;
+    }
+    // Outside /v1 a miss stays a 404 without a key.
+    let r = app.client.get(app.url("/v2/plans")).send().await.unwrap();
+    problem(r, 404).await;
     for open in ["/healthz", "/readyz", "/metrics", "/openapi.json", "/docs/"] {
         let r = app.client.get(app.url(open)).send().await.unwrap();
         assert_eq!(r.status(), 200, "{open} must stay open");

@@ -1143,6 +1143,38 @@ async fn resource_has_an_etag_and_revalidates() {
         .await
         .unwrap();
     assert_eq!(r.status(), 304);
+    // If-Match (RFC 9110 §13.1.1): the current tag or `*` holds and the
+    // plan is sent; another tag is 412 problem+json naming the header.
+    for tag in [created_etag.clone(), "*".to_string()] {
+        let r = app
+            .client
+            .get(app.url(&location))
+            .header("if-match", tag)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+    }
+    let r = app
+        .client
+        .get(app.url(&location))
+        .header("if-match", "\"0000000000000000-0\"")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.headers()["etag"].to_str().unwrap(), created_etag);
+    let p = problem(r, 412).await;
+    assert_eq!(p["field"], "if-match");
+    // So are the plan's files.
+    let dst = created["links"]["stitches_dst"].as_str().unwrap();
+    let r = app
+        .client
+        .get(app.url(dst))
+        .header("if-match", &created_etag)
+        .send()
+        .await
+        .unwrap();
+    problem(r, 412).await;
     app.stop().await;
 }
 
