@@ -321,7 +321,14 @@ impl<'de> serde::de::SeqAccess<'de> for StrictSeq<'de> {
 /// `limit`.
 pub fn range_in(message: &str) -> Option<String> {
     let (_, rest) = message.split_once(" is outside ")?;
-    let range = rest.split([';', ' ']).next().unwrap_or(rest);
+    // An interval may hold spaces (`[0, 1]`, `(0, 1e6]`): it ends at its
+    // closing bracket; a Rust range (`1..=16`) at the first space or `;`.
+    let range = if rest.starts_with(['[', '(']) {
+        let end = rest.find([']', ')'])?;
+        &rest[..=end]
+    } else {
+        rest.split([';', ' ']).next().unwrap_or(rest)
+    };
     (!range.is_empty()).then(|| range.to_string())
 }
 
@@ -335,15 +342,15 @@ pub fn expected_in(message: &str) -> Option<String> {
     if rest.is_empty() {
         return None;
     }
-    // serde names primitive targets by their Rust type; a client is told
-    // the range instead.
+    // serde names targets by their Rust type; a client is told what to
+    // send instead. Not the type's range (`0..=4294967295` for a u32):
+    // the field's own, checked after this, is narrower, and a limit must
+    // not promise what the next check refuses.
     let told = match rest {
-        "usize" | "u64" => "a whole number >= 0",
-        "u32" => "a whole number in 0..=4294967295",
-        "u16" => "a whole number in 0..=65535",
-        "u8" => "a whole number in 0..=255",
+        "usize" | "u64" | "u32" | "u16" | "u8" => "a whole number >= 0",
         "isize" | "i64" | "i32" => "a whole number",
         "f64" | "f32" => "a number",
+        other if other.starts_with("struct ") => "an object",
         other => other,
     };
     Some(told.to_string())
@@ -547,6 +554,37 @@ mod tests {
         pairs: Vec<(f64, f64)>,
     }
 
+    #[test]
+    fn limits_read_from_messages_keep_whole_intervals_and_name_no_rust_types() {
+        assert_eq!(
+            range_in("0 is outside 1..=16; lower it").as_deref(),
+            Some("1..=16")
+        );
+        // The interval's own space does not cut it in half.
+        assert_eq!(
+            range_in("-1 is outside [0, 1]; raise it").as_deref(),
+            Some("[0, 1]")
+        );
+        assert_eq!(
+            range_in("2e6 is outside (0, 1e6] mm").as_deref(),
+            Some("(0, 1e6]")
+        );
+        assert_eq!(range_in("no range here"), None);
+        let e = |m: &str| expected_in(m);
+        assert_eq!(
+            e("invalid type: floating point `1e10`, expected u32 at line 1 column 9").as_deref(),
+            Some("a whole number >= 0")
+        );
+        assert_eq!(
+            e("invalid type: null, expected struct PlanParams").as_deref(),
+            Some("an object")
+        );
+        assert_eq!(
+            e("invalid length 3, expected an array of length 2").as_deref(),
+            Some("an array of length 2")
+        );
+    }
+
     fn path_of(v: serde_json::Value) -> String {
         from_value::<Outer>(v).unwrap_err().path
     }
@@ -703,7 +741,7 @@ mod tests {
             .to_string();
         assert_eq!(
             expected_in(&e).as_deref(),
-            Some("a whole number in 0..=4294967295"),
+            Some("a whole number >= 0"),
             "{e}"
         );
         let e = serde_json::from_str::<usize>("-1").unwrap_err().to_string();

@@ -52,7 +52,12 @@ impl From<JsonRejection> for ApiError {
 
 impl From<PathRejection> for ApiError {
     fn from(r: PathRejection) -> Self {
-        ApiError::bad_request("bad_path_parameter", Some("path"), r.body_text())
+        // Every path parameter names a resource (an id, a file name): one
+        // that does not even decode (`/v1/plans/%FF`) names none, which is
+        // the 404 each operation documents, not a 400 none of them does.
+        let text = r.body_text();
+        let why = text.strip_prefix("Invalid URL: ").unwrap_or(&text);
+        ApiError::not_found(format!("a resource at a path that does not decode ({why})"))
     }
 }
 

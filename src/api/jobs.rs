@@ -425,7 +425,24 @@ fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiErro
     let malformed = |e: serde_json::Error| {
         ApiError::bad_request("malformed_json", Some(part), format!("{part}: {e}"))
     };
-    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(malformed)?;
+    let v: serde_json::Value = match serde_json::from_slice(bytes) {
+        Ok(v) => v,
+        // A number past f64 (1e400) is a wrong value, not broken JSON, and
+        // is refused naming its field as POST /v1/plans refuses it.
+        Err(e) if e.to_string().starts_with("number out of range") => {
+            let mut de = serde_json::Deserializer::from_slice(bytes);
+            let path = match serde_path_to_error::deserialize::<_, serde_json::Value>(&mut de) {
+                Err(e) => crate::fields::FieldError::of(e).path,
+                Ok(_) => String::new(),
+            };
+            // The JSON body's paths start at the root; a part's at its name.
+            let prefix = if part == "body" { "" } else { part };
+            let field = crate::fields::join(prefix, &path);
+            let message = format!("{field}: {e}; numbers must be finite IEEE-754 doubles");
+            return Err(JobError::out_of_limit(field, "a finite IEEE-754 double", message).into());
+        }
+        Err(e) => return Err(malformed(e).into()),
+    };
     if let Some(path) = crate::fields::first_duplicate_key(bytes).map_err(malformed)? {
         let message = crate::fields::duplicate_key_message(&path);
         return Err(JobError::out_of_limit(path, "each field at most once", message).into());
@@ -486,7 +503,7 @@ async fn read_multipart(
     // its parts are read: that is a 413 like a declared length over it,
     // not a malformed body.
     let read_error = |e: axum::extract::multipart::MultipartError, field: Option<&str>| {
-        super::plans::multipart_over_limit(&e, limit)
+        super::plans::multipart_body_failure(&e, limit)
             .map_or_else(|| bad(e.body_text(), field), JobsApiError::Api)
     };
     let mut params = None;
@@ -534,7 +551,7 @@ async fn read_multipart(
         (status = 400, description = "malformed request", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "API keys are on and no valid bearer token was sent", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "body too large", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "neither JSON nor multipart", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "neither JSON nor multipart, or a Content-Encoding other than identity", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "invalid kind or parameter, or Idempotency-Key reused with another body", body = Problem, content_type = "application/problem+json"),
         (status = 429, description = "too many queued jobs", body = Problem, content_type = "application/problem+json",
          headers(("Retry-After" = u64, description = "seconds"))),
@@ -543,6 +560,7 @@ async fn read_multipart(
 )]
 pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response, JobsApiError> {
     let key = idempotency_key(req.headers())?;
+    ApiError::check_identity_coding(req.headers())?;
     let ct = req
         .headers()
         .get(header::CONTENT_TYPE)
@@ -556,7 +574,11 @@ pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response,
     let (body, files) = if essence == "multipart/form-data" {
         let mp = Multipart::from_request(req, &s)
             .await
-            .map_err(|e| ApiError::bad_request("bad_multipart", None, e.body_text()))?;
+            // Multipart is refused here only for its Content-Type (no
+            // boundary); its parts are read below.
+            .map_err(|e| {
+                ApiError::bad_request("bad_multipart", Some("content-type"), e.body_text())
+            })?;
         read_multipart(mp, s.config.limits.max_body_bytes).await?
     } else if essence == "application/json" || essence.ends_with("+json") {
         let limit = s.config.limits.max_body_bytes;

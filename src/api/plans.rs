@@ -475,23 +475,38 @@ pub(super) fn body_read_error(status: StatusCode, text: String, limit: usize) ->
     }
 }
 
-/// The 413 for a multipart read that failed on the body-size limit (a
-/// chunked body meets the limit only while its parts are read), or None
-/// when it failed for another reason.
-pub(super) fn multipart_over_limit(
+/// What a multipart read that failed on the body itself answers, as a
+/// JSON body's read does: 413 on the body-size limit (a chunked body meets
+/// it only while its parts are read), 400 `unreadable_body` on the read
+/// timeout; None when it failed for another reason (a malformed body).
+pub(super) fn multipart_body_failure(
     e: &axum::extract::multipart::MultipartError,
     limit: usize,
 ) -> Option<ApiError> {
-    (e.status() == StatusCode::PAYLOAD_TOO_LARGE || hit_length_limit(e))
-        .then(|| body_read_error(StatusCode::PAYLOAD_TOO_LARGE, e.body_text(), limit))
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE || in_chain(e, "length limit exceeded") {
+        return Some(body_read_error(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            e.body_text(),
+            limit,
+        ));
+    }
+    // tower-http's body timeout ("data was not received within the
+    // designated timeout"), which multer reports as "failed to read stream".
+    in_chain(e, "designated timeout").then(|| {
+        ApiError::bad_request(
+            "unreadable_body",
+            Some("body"),
+            "the request body was not received within the read timeout",
+        )
+    })
 }
 
-/// Did reading the body fail on the body-size limit? The limit error sits
-/// somewhere down the source chain (multer wraps the body's error).
-fn hit_length_limit(e: &(dyn std::error::Error + 'static)) -> bool {
+/// Does an error down `e`'s source chain say `needle`? The body's error
+/// sits somewhere down it (multer wraps it).
+fn in_chain(e: &(dyn std::error::Error + 'static), needle: &str) -> bool {
     let mut cur = Some(e);
     while let Some(err) = cur {
-        if err.to_string().contains("length limit exceeded") {
+        if err.to_string().contains(needle) {
             return true;
         }
         cur = err.source();
@@ -511,7 +526,7 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
             Ok(Some(f)) => f,
             Ok(None) => break,
             Err(e) => {
-                if let Some(too_large) = multipart_over_limit(&e, limit) {
+                if let Some(too_large) = multipart_body_failure(&e, limit) {
                     return Err(too_large);
                 }
                 return Err(ApiError::bad_request(
@@ -544,7 +559,7 @@ async fn read_multipart(s: &AppState, req: Request) -> Result<Submission, ApiErr
             }
         };
         let bytes = field.bytes().await.map_err(|e| {
-            multipart_over_limit(&e, limit).unwrap_or_else(|| {
+            multipart_body_failure(&e, limit).unwrap_or_else(|| {
                 ApiError::bad_request(
                     "bad_multipart",
                     Some(part),
@@ -936,7 +951,7 @@ fn refused_problem(r: &plan_run::RefusedFile) -> Problem {
         (status = 400, description = "malformed body (broken JSON or multipart)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "API keys are on and no valid bearer token was sent", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "body larger than the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "neither multipart/form-data nor application/json", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "neither multipart/form-data nor application/json, or a Content-Encoding other than identity", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "invalid part or parameter (the problem names the field path and the limit), or the plan exceeded its deadline", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "CPU slots and queue full, or shutting down", body = Problem, content_type = "application/problem+json",
          headers(("Retry-After" = u64, description = "seconds"))),
@@ -957,6 +972,7 @@ pub async fn create(State(s): State<AppState>, req: Request) -> Result<Response,
 }
 
 async fn create_inner(s: &AppState, req: Request) -> Result<Response, ApiError> {
+    ApiError::check_identity_coding(req.headers())?;
     let ct = req
         .headers()
         .get(header::CONTENT_TYPE)

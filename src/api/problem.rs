@@ -65,6 +65,9 @@ pub enum ApiError {
     },
     #[error("unsupported media type `{got}`; send {expected}")]
     UnsupportedMediaType { got: String, expected: &'static str },
+    /// A compressed body (RFC 9110 §15.5.16): bodies are read as sent.
+    #[error("Content-Encoding `{got}` is not supported; send the body uncompressed (identity)")]
+    UnsupportedContentEncoding { got: String },
     #[error("{what} not found")]
     NotFound { what: String },
     #[error("method {method} is not allowed here")]
@@ -92,6 +95,23 @@ pub enum ApiError {
 }
 
 impl ApiError {
+    /// Refuse a request body sent with a content coding other than
+    /// `identity`: it would be read as it came (gzip bytes as JSON, and a
+    /// body merely labelled `br` accepted).
+    pub fn check_identity_coding(headers: &axum::http::HeaderMap) -> Result<(), ApiError> {
+        for v in headers.get_all(header::CONTENT_ENCODING) {
+            let text = String::from_utf8_lossy(v.as_bytes());
+            for coding in text.split(',').map(str::trim).filter(|c| !c.is_empty()) {
+                if !coding.eq_ignore_ascii_case("identity") {
+                    return Err(ApiError::UnsupportedContentEncoding {
+                        got: coding.chars().take(64).collect(),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     pub fn bad_request(code: &'static str, field: Option<&str>, detail: impl Into<String>) -> Self {
         ApiError::BadRequest {
             code,
@@ -123,7 +143,9 @@ impl ApiError {
             ApiError::BadRequest { .. } => StatusCode::BAD_REQUEST,
             ApiError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::UnsupportedMediaType { .. } => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ApiError::UnsupportedMediaType { .. } | ApiError::UnsupportedContentEncoding { .. } => {
+                StatusCode::UNSUPPORTED_MEDIA_TYPE
+            }
             ApiError::NotFound { .. } => StatusCode::NOT_FOUND,
             ApiError::MethodNotAllowed { .. } => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
@@ -140,6 +162,7 @@ impl ApiError {
             ApiError::BadRequest { code, .. } | ApiError::Invalid { code, .. } => code,
             ApiError::PayloadTooLarge { .. } => "payload_too_large",
             ApiError::UnsupportedMediaType { .. } => "unsupported_media_type",
+            ApiError::UnsupportedContentEncoding { .. } => "unsupported_content_encoding",
             ApiError::NotFound { .. } => "not_found",
             ApiError::MethodNotAllowed { .. } => "method_not_allowed",
             ApiError::Unauthorized => "unauthorized",
@@ -160,6 +183,9 @@ impl ApiError {
                 (Some("body".into()), limit.map(|l| format!("{l} bytes")))
             }
             ApiError::UnsupportedMediaType { .. } => (Some("content-type".into()), None),
+            ApiError::UnsupportedContentEncoding { .. } => {
+                (Some("content-encoding".into()), Some("identity".into()))
+            }
             ApiError::Unauthorized => (Some("authorization".into()), None),
             ApiError::PreconditionFailed { .. } => (Some("if-match".into()), None),
             ApiError::Overloaded { slots, queue, .. } => {
@@ -235,6 +261,13 @@ impl IntoResponse for ApiError {
         if let Some(s) = retry {
             res.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if matches!(self, ApiError::UnsupportedContentEncoding { .. }) {
+            // RFC 7694 §3: the codings the server does accept.
+            res.headers_mut().insert(
+                header::ACCEPT_ENCODING,
+                HeaderValue::from_static("identity"),
+            );
         }
         if matches!(self, ApiError::Unauthorized) {
             res.headers_mut().insert(

@@ -28,6 +28,27 @@ fn positive(field: &'static str, v: f64) -> Result<(), SimError> {
     }
 }
 
+/// Heaviest body or cloth taken, kg. Far past any embroidered sheet's
+/// load; 1e308 kg was taken and could only fail in the solver (a job
+/// accepted that could never run).
+pub const MAX_MASS_KG: f64 = 1000.0;
+
+/// Longest body dimension taken, m: the cloth's own bound.
+pub const MAX_LENGTH_M: f64 = 100.0;
+
+/// `positive`, and at most `max` (`unit` names it in the limit).
+fn positive_at_most(field: &'static str, v: f64, max: f64, unit: &str) -> Result<(), SimError> {
+    positive(field, v)?;
+    if v > max {
+        return Err(invalid(
+            field,
+            crate::fields::number(v),
+            &format!("> 0 and <= {} {unit}", crate::fields::number(max)),
+        ));
+    }
+    Ok(())
+}
+
 fn non_negative(field: &'static str, v: f64) -> Result<(), SimError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
@@ -56,7 +77,7 @@ impl ClothSpec {
                 "<= 100 m",
             ));
         }
-        positive("mass_kg", self.mass_kg)?;
+        positive_at_most("mass_kg", self.mass_kg, MAX_MASS_KG, "kg")?;
         // Cloth without embroidery is still cloth: at k_b = 0 every
         // unembroidered spring is slack and no equilibrium exists (200
         // Newton iterations and a failure, instead of a refusal).
@@ -220,12 +241,17 @@ fn check_yaw(v: f64) -> Result<(), SimError> {
 
 impl TableSpec {
     pub fn validate(&self) -> Result<(), SimError> {
-        positive("table.top_side_m", self.top_side_m)?;
-        positive("table.top_thickness_m", self.top_thickness_m)?;
-        positive("table.leg_spacing_m", self.leg_spacing_m)?;
-        positive("table.long_leg_m", self.long_leg_m)?;
-        positive("table.short_leg_m", self.short_leg_m)?;
-        positive("table.mass_kg", self.mass_kg)?;
+        positive_at_most("table.top_side_m", self.top_side_m, MAX_LENGTH_M, "m")?;
+        positive_at_most(
+            "table.top_thickness_m",
+            self.top_thickness_m,
+            MAX_LENGTH_M,
+            "m",
+        )?;
+        positive_at_most("table.leg_spacing_m", self.leg_spacing_m, MAX_LENGTH_M, "m")?;
+        positive_at_most("table.long_leg_m", self.long_leg_m, MAX_LENGTH_M, "m")?;
+        positive_at_most("table.short_leg_m", self.short_leg_m, MAX_LENGTH_M, "m")?;
+        positive_at_most("table.mass_kg", self.mass_kg, MAX_MASS_KG, "kg")?;
         check_center("table.center", self.center)?;
         check_yaw(self.yaw_deg)?;
         if self.leg_spacing_m > self.top_side_m {
@@ -293,8 +319,8 @@ impl TableSpec {
 
 impl CubeSpec {
     pub fn validate(&self) -> Result<(), SimError> {
-        positive("cube.side_m", self.side_m)?;
-        positive("cube.mass_kg", self.mass_kg)?;
+        positive_at_most("cube.side_m", self.side_m, MAX_LENGTH_M, "m")?;
+        positive_at_most("cube.mass_kg", self.mass_kg, MAX_MASS_KG, "kg")?;
         check_center("cube.center", self.center)?;
         check_yaw(self.yaw_deg)?;
         if !(2..=32).contains(&self.face_samples) {

@@ -502,6 +502,31 @@ async fn a_client_that_never_finishes_its_headers_is_cut_off() {
         "idle connection closed after {:?}, before the read timeout",
         t0.elapsed()
     );
+    // A body that stops coming is answered 400 unreadable_body after the
+    // timeout, JSON or multipart alike (multipart said "bad_multipart:
+    // failed to read stream").
+    for (ct, start) in [
+        ("application/json", "{\"density_example\": \"circ".to_string()),
+        (
+            "multipart/form-data; boundary=XyZ",
+            "--XyZ\r\ncontent-disposition: form-data; name=\"density\"; filename=\"d.png\"\r\ncontent-type: image/png\r\n\r\n\u{89}PNG"
+                .to_string(),
+        ),
+    ] {
+        let mut k = tokio::net::TcpStream::connect(addr.clone()).await.unwrap();
+        let head = format!(
+            "POST /v1/plans HTTP/1.1\r\nHost: x\r\ncontent-type: {ct}\r\ncontent-length: 4000\r\n\r\n"
+        );
+        k.write_all(head.as_bytes()).await.unwrap();
+        k.write_all(start.as_bytes()).await.unwrap();
+        let mut answer = Vec::new();
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(20), k.read_to_end(&mut answer))
+            .await
+            .expect("a stalled body must be answered");
+        let answer = String::from_utf8_lossy(&answer);
+        assert!(answer.starts_with("HTTP/1.1 400"), "{ct}: {answer}");
+        assert!(answer.contains("\"code\":\"unreadable_body\""), "{ct}: {answer}");
+    }
     // And such a client does not hold a shutdown for its whole grace
     // (30 s here): the stop ends within the read timeout.
     let _held = half(addr).await;

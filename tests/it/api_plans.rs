@@ -595,6 +595,44 @@ async fn other_content_types_are_415() {
         .await
         .unwrap();
     problem(r, 415).await;
+    // A compressed body is refused, not read as it came: valid JSON sent
+    // labelled `br` (it used to be planned) and gzip bytes (they used to
+    // be 400 malformed JSON), to plans and to jobs alike.
+    let plain = json!({"density_example": "circles", "params": {"points": 50}}).to_string();
+    let gz = [0x1fu8, 0x8b, 0x08, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03];
+    for (path, coding, body) in [
+        ("/v1/plans", "br", plain.clone().into_bytes()),
+        ("/v1/plans", "gzip", gz.to_vec()),
+        ("/v1/jobs", "identity, gzip", plain.clone().into_bytes()),
+    ] {
+        let r = app
+            .client
+            .post(app.url(path))
+            .header("content-type", "application/json")
+            .header("content-encoding", coding)
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(
+            r.headers()["accept-encoding"],
+            "identity",
+            "{path} {coding}"
+        );
+        let p = problem(r, 415).await;
+        assert_eq!(p["field"], "content-encoding", "{path} {coding}");
+    }
+    // `identity` is no coding at all.
+    let r = app
+        .client
+        .post(app.url("/v1/plans"))
+        .header("content-type", "application/json")
+        .header("content-encoding", "identity")
+        .body(plain)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
     app.stop().await;
 }
 
@@ -855,6 +893,11 @@ async fn unknown_and_malformed_plan_ids_are_404() {
         "/v1/plans/not-a-uuid/preview.png".to_string(),
         "/v1/plans/-1".to_string(),
         format!("/v1/plans/{unknown}/stitches.gif"),
+        // Ids and file names that do not decode as UTF-8 name no plan.
+        "/v1/plans/%FF".to_string(),
+        format!("/v1/plans/{unknown}/%C3%28.dst"),
+        "/v1/jobs/%FF".to_string(),
+        "/v1/jobs/%FF/events".to_string(),
     ] {
         let r = app.client.get(app.url(&path)).send().await.unwrap();
         let p = problem(r, 404).await;

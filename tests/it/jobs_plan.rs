@@ -221,6 +221,19 @@ async fn plan_job_validation_matches_plans() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn job_problems_carry_the_field_and_its_limit() {
     let app = spawn_app(|c| c.jobs = fast_config()).await;
+    // A number past f64 is a wrong value naming its field, as in POST
+    // /v1/plans, not "malformed JSON" naming the body.
+    for (body, field) in [
+        (
+            r#"{"kind":"plan","density_example":"gradient","params":{"omega":1e400}}"#,
+            "params.omega",
+        ),
+        (r#"{"kind":"calibrate","omegas":[0.1,1e400]}"#, "omegas[1]"),
+    ] {
+        let p = problem(post_raw(&app, body).await, 422).await;
+        assert_eq!(p["field"], field, "{body}: {p:#}");
+        assert_eq!(p["limit"], "a finite IEEE-754 double", "{body}: {p:#}");
+    }
     let plan =
         |params: Value| json!({"kind": "plan", "density_example": "gradient", "params": params});
     for (body, field, limit) in [
@@ -290,6 +303,19 @@ async fn job_problems_carry_the_field_and_its_limit() {
             objective(json!({"cloth": {"k_base": 0.0}})),
             "scenario.cloth.k_base",
             None,
+        ),
+        // An interval limit is given whole, not cut at its space.
+        (
+            objective(json!({"initial_omega": 2.0})),
+            "scenario.initial_omega",
+            Some("[0, 1]"),
+        ),
+        // A body no cloth could hold is refused before it is enqueued (it
+        // was accepted and failed in the solver).
+        (
+            objective(json!({"scenario": {"table": {"mass_kg": 1e308}}})),
+            "scenario.scenario.table.mass_kg",
+            Some("> 0 and <= 1000 kg"),
         ),
         (
             objective(json!({"initial_axis": [0.5, 0.5, 9.0]})),
