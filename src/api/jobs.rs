@@ -560,7 +560,7 @@ async fn read_multipart(
 )]
 pub async fn submit(State(s): State<AppState>, req: Request) -> Result<Response, JobsApiError> {
     let key = idempotency_key(req.headers())?;
-    ApiError::check_identity_coding(req.headers())?;
+    ApiError::check_body_headers(req.headers())?;
     let ct = req
         .headers()
         .get(header::CONTENT_TYPE)
@@ -633,8 +633,9 @@ pub async fn list(
     let status = match q.status.as_deref() {
         None => None,
         Some(v) => Some(JobStatus::parse(v).ok_or_else(|| {
-            JobError::invalid(
+            JobError::out_of_limit(
                 "status",
+                "one of enqueued, processing, succeeded, failed, canceled",
                 format!("`{v}` is not one of enqueued, processing, succeeded, failed, canceled"),
             )
         })?),
@@ -669,8 +670,9 @@ pub async fn list(
         Some(a) => Some(
             uuid::Uuid::try_parse(a)
                 .map_err(|_| {
-                    JobError::invalid(
+                    JobError::out_of_limit(
                         "after",
+                        "a job id (the `next` of the previous page)",
                         format!("`{a}` is not a job id; pass the `next` of the previous page"),
                     )
                 })?

@@ -57,7 +57,40 @@ pub fn spec() -> utoipa::openapi::OpenApi {
     let mut doc = ApiDoc::openapi();
     doc.merge(super::plans::PlansDoc::openapi());
     doc.merge(super::jobs::JobsDoc::openapi());
+    every_operation_may_be_too_large(&mut doc);
     doc
+}
+
+/// The body limit holds for every request, a GET with a body included, so
+/// every operation can answer 413: listed where a handler did not list it.
+fn every_operation_may_be_too_large(doc: &mut utoipa::openapi::OpenApi) {
+    use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
+    let too_large = ResponseBuilder::new()
+        .description("the request body is over the server's body limit (--max-body-mib)")
+        .content(
+            "application/problem+json",
+            ContentBuilder::new()
+                .schema(Some(Ref::from_schema_name("Problem")))
+                .build(),
+        )
+        .build();
+    for item in doc.paths.paths.values_mut() {
+        for op in [
+            &mut item.get,
+            &mut item.put,
+            &mut item.post,
+            &mut item.delete,
+            &mut item.patch,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            op.responses
+                .responses
+                .entry("413".to_string())
+                .or_insert_with(|| RefOr::T(too_large.clone()));
+        }
+    }
 }
 
 /// The document as committed: pretty JSON and a final newline.

@@ -763,7 +763,11 @@ fn input_error(e: InputError, density_field: &str, direction_field: &str) -> Api
         InputError::Map(_) | InputError::EmptyDensity => "invalid_map",
         InputError::Params(_) => "invalid_parameter",
     };
-    ApiError::invalid(code, field, e.limit(), e.to_string())
+    // The rule a file that is no PNG broke is being one.
+    let limit = e
+        .limit()
+        .or_else(|| matches!(code, "not_png" | "corrupt_png").then(|| "a PNG image".to_string()));
+    ApiError::invalid(code, field, limit, e.to_string())
 }
 
 /// What a successful run hands back to the async side.
@@ -787,7 +791,7 @@ fn map_bytes(src: &MapSource, size: u32, field: &'static str) -> Result<Vec<u8>,
                         return Err(ApiError::invalid(
                             "bad_base64",
                             *f,
-                            None,
+                            Some("a base64 data URL (data:image/png;base64,…)".into()),
                             format!("{f}: a data URL must be base64 (data:image/png;base64,…)"),
                         ));
                     }
@@ -801,7 +805,7 @@ fn map_bytes(src: &MapSource, size: u32, field: &'static str) -> Result<Vec<u8>,
                     ApiError::invalid(
                         "bad_base64",
                         *f,
-                        None,
+                        Some("base64, standard alphabet".into()),
                         format!("{f}: not valid base64 (standard alphabet): {e}"),
                     )
                 })
@@ -972,7 +976,7 @@ pub async fn create(State(s): State<AppState>, req: Request) -> Result<Response,
 }
 
 async fn create_inner(s: &AppState, req: Request) -> Result<Response, ApiError> {
-    ApiError::check_identity_coding(req.headers())?;
+    ApiError::check_body_headers(req.headers())?;
     let ct = req
         .headers()
         .get(header::CONTENT_TYPE)

@@ -95,10 +95,19 @@ pub enum ApiError {
 }
 
 impl ApiError {
-    /// Refuse a request body sent with a content coding other than
-    /// `identity`: it would be read as it came (gzip bytes as JSON, and a
-    /// body merely labelled `br` accepted).
-    pub fn check_identity_coding(headers: &axum::http::HeaderMap) -> Result<(), ApiError> {
+    /// Refuse a request body whose headers leave its reading in doubt:
+    /// two `Content-Type`s (the first one won, so the order decided between
+    /// 201 and 415), or a content coding other than `identity` (the body
+    /// was read as it came: gzip bytes as JSON, a body merely labelled `br`
+    /// accepted).
+    pub fn check_body_headers(headers: &axum::http::HeaderMap) -> Result<(), ApiError> {
+        if headers.get_all(header::CONTENT_TYPE).iter().count() > 1 {
+            return Err(ApiError::bad_request(
+                "ambiguous_content_type",
+                Some("content-type"),
+                "Content-Type given more than once; send one",
+            ));
+        }
         for v in headers.get_all(header::CONTENT_ENCODING) {
             let text = String::from_utf8_lossy(v.as_bytes());
             for coding in text.split(',').map(str::trim).filter(|c| !c.is_empty()) {

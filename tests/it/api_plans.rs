@@ -116,6 +116,7 @@ async fn not_a_png_is_422_naming_density() {
     let form = Form::new().part("density", part(b"GIF89a nope".to_vec(), "image/png"));
     let p = invalid(post_form(&app, form).await, "density").await;
     assert_eq!(p["code"], "not_png");
+    assert_eq!(p["limit"], "a PNG image");
     let form = Form::new()
         .part("density", part(png("flat", 32), "image/png"))
         .part("direction", part(b"\x89PNG".to_vec(), "image/png"));
@@ -134,6 +135,7 @@ async fn truncated_png_is_422_corrupt() {
     );
     let p = invalid(post_form(&app, form).await, "density").await;
     assert_eq!(p["code"], "corrupt_png", "{p}");
+    assert_eq!(p["limit"], "a PNG image", "{p}");
     still_up(&app).await;
     app.stop().await;
 }
@@ -622,6 +624,20 @@ async fn other_content_types_are_415() {
         let p = problem(r, 415).await;
         assert_eq!(p["field"], "content-encoding", "{path} {coding}");
     }
+    // Two media types: which one is meant is a guess (the first won).
+    for path in ["/v1/plans", "/v1/jobs"] {
+        let r = app
+            .client
+            .post(app.url(path))
+            .header("content-type", "application/json")
+            .header("content-type", "text/plain")
+            .body("{}")
+            .send()
+            .await
+            .unwrap();
+        let p = problem(r, 400).await;
+        assert_eq!(p["field"], "content-type", "{path}");
+    }
     // `identity` is no coding at all.
     let r = app
         .client
@@ -834,6 +850,10 @@ async fn json_variant_checks_its_maps() {
     )
     .await;
     assert_eq!(p["code"], "bad_base64");
+    assert!(
+        p["limit"].as_str().is_some_and(|l| l.contains("base64")),
+        "{p}"
+    );
     let p = invalid(
         post_json(
             &app,
@@ -1157,6 +1177,10 @@ async fn json_plan_with_examples_or_base64_matches_multipart() {
     let p = problem(r, 422).await;
     assert_eq!(p["field"], "density_png");
     assert_eq!(p["code"], "bad_base64");
+    assert!(
+        p["limit"].as_str().is_some_and(|l| l.contains("base64")),
+        "{p}"
+    );
     app.stop().await;
 }
 

@@ -411,6 +411,29 @@ async fn list_query_problems_name_the_parameter() {
             assert_eq!(p["limit"], "1..=100", "{query}: {p:#}");
         }
     }
+    // A value outside a set carries the set as its limit.
+    for (query, field, limit) in [
+        (
+            "status=bogus",
+            "status",
+            "one of enqueued, processing, succeeded, failed, canceled",
+        ),
+        (
+            "after=zzz",
+            "after",
+            "a job id (the `next` of the previous page)",
+        ),
+    ] {
+        let r = app
+            .client
+            .get(app.url(&format!("/v1/jobs?{query}")))
+            .send()
+            .await
+            .unwrap();
+        let p = problem(r, 422).await;
+        assert_eq!(p["field"], field, "{query}: {p:#}");
+        assert_eq!(p["limit"], limit, "{query}: {p:#}");
+    }
     let ok = app
         .client
         .get(app.url("/v1/jobs?limit=5&status=failed"))
