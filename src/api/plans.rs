@@ -341,6 +341,27 @@ fn json_error<T: serde::de::DeserializeOwned>(
             format!("{field}: {message}"),
         );
     }
+    // No key is literally given twice, so one came under two names (a
+    // field and its alias: `radius` and `radius_mm`): named by the one
+    // serde reports, in the object serde's path gives.
+    if let Some(name) = e
+        .inner()
+        .to_string()
+        .strip_prefix("duplicate field `")
+        .and_then(|r| r.split('`').next())
+    {
+        let holder = e.path().to_string();
+        let holder = if holder == "." { String::new() } else { holder };
+        let field = crate::fields::join(prefix, &crate::fields::join(&holder, name));
+        return ApiError::invalid(
+            "duplicate_field",
+            field.clone(),
+            Some("each field at most once".into()),
+            format!(
+                "{field}: given twice, under two of its names (a field and its alias); send it once"
+            ),
+        );
+    }
     // serde_json's streaming reader calls a value of the wrong type where
     // a name from a fixed set belongs (`"planner": null`) a syntax error
     // ("expected value"), though the document is valid JSON: read as a

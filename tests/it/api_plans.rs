@@ -227,6 +227,29 @@ async fn a_key_given_twice_is_422_naming_the_key_and_the_rule() {
         );
     let p = invalid(post_form(&app, form).await, "params.points").await;
     assert_eq!(p["limit"], "each field at most once", "{p}");
+    // One field under two names (`radius` is an alias of `radius_mm`):
+    // named too, in JSON and in a params part.
+    let r = app
+        .client
+        .post(app.url("/v1/plans"))
+        .header("content-type", "application/json")
+        .body(r#"{"density_example":"flat","params":{"points":100,"radius":3,"radius_mm":4}}"#)
+        .send()
+        .await
+        .unwrap();
+    let p = invalid(r, "params.radius_mm").await;
+    assert_eq!(p["limit"], "each field at most once", "{p}");
+    let form = Form::new()
+        .part("density", part(png("circles", 64), "image/png"))
+        .part(
+            "params",
+            Part::text(r#"{"radius_mm":4,"points":100,"radius":3}"#)
+                .mime_str("application/json")
+                .unwrap(),
+        );
+    // serde names the field by its own name, whichever came second.
+    let p = invalid(post_form(&app, form).await, "params.radius_mm").await;
+    assert_eq!(p["limit"], "each field at most once", "{p}");
     still_up(&app).await;
     app.stop().await;
 }
