@@ -223,6 +223,23 @@ pub enum SolverKind {
     Stepping,
 }
 
+impl SolverKind {
+    /// As the CLI's `--solver` and the JSON name it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SolverKind::Newton => "newton",
+            SolverKind::Stepping => "stepping",
+        }
+    }
+
+    fn step_word(self) -> &'static str {
+        match self {
+            SolverKind::Newton => "iterations",
+            SolverKind::Stepping => "time steps",
+        }
+    }
+}
+
 /// Newton's parameters (notes §1.3–1.4).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NewtonConfig {
@@ -351,7 +368,9 @@ pub enum SimError {
     )]
     GradientLength { len: usize, expected: usize },
     #[error(
-        "{solver:?} solver did not converge after {iterations} iterations: residual {residual:e} > tol {tol:e} ({reason})"
+        "the {} solver did not converge after {iterations} {}: residual {residual:e} > tolerance {tol:e} ({reason})",
+        solver.name(),
+        solver.step_word()
     )]
     NotConverged {
         solver: SolverKind,

@@ -87,7 +87,10 @@ pub fn run(
                 iterations: steps,
                 residual,
                 tol: cfg.tol,
-                reason: format!("not at rest after max_steps = {}", cfg.max_steps),
+                reason: format!(
+                    "not at rest after {} time steps, the most it takes; stiff springs need the more steps the stiffer they are: the newton solver finds the same equilibrium",
+                    cfg.max_steps
+                ),
             });
         }
         if steps % 1024 == 0 && cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {

@@ -610,6 +610,21 @@ fn non_convergence_is_an_error_value() {
         Err(SimError::NotConverged { iterations, .. }) => assert_eq!(iterations, 2),
         other => panic!("expected NotConverged, got {other:?}"),
     }
+    // Told in the CLI's words (`--solver stepping`, time steps), not in
+    // Rust's (`Stepping`, `max_steps`), with the way out.
+    let mut input = SimInput::new(Scenario::table());
+    input.cloth.lattice = 4;
+    input.solver.kind = SolverKind::Stepping;
+    input.solver.stepping.max_steps = 10;
+    let e = simulate(&input).unwrap_err().to_string();
+    assert!(
+        e.starts_with("the stepping solver did not converge after 10 time steps"),
+        "{e}"
+    );
+    assert!(
+        e.contains("newton") && !e.contains("max_steps") && !e.contains("Stepping"),
+        "{e}"
+    );
 }
 
 #[test]
