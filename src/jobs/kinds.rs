@@ -355,10 +355,13 @@ impl JobRunner for OptimizeJob {
     fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
         use crate::design::{DesignScenario, OptimizeConfig, OptimizeError};
         let req: OptimizeRequest = request(input.params)?;
-        if !input.files.is_empty() {
+        // Named by the part sent, which is what the client has to drop.
+        if let Some(part) = input.files.keys().next() {
             return Err(JobError::invalid(
-                "files",
-                "an optimize job takes no uploaded files",
+                part.clone(),
+                format!(
+                    "{part}: an optimize job takes no uploaded files; send only the params part"
+                ),
             ));
         }
         let obj_err = |e: crate::design::ObjectiveError| {
@@ -611,10 +614,13 @@ impl JobRunner for CalibrateJob {
 
     fn validate(&self, input: JobInput) -> Result<JobInput, JobError> {
         let req: CalibrateRequest = request(input.params)?;
-        if !input.files.is_empty() {
+        // Named by the part sent, which is what the client has to drop.
+        if let Some(part) = input.files.keys().next() {
             return Err(JobError::invalid(
-                "files",
-                "a calibrate job takes no uploaded files",
+                part.clone(),
+                format!(
+                    "{part}: a calibrate job takes no uploaded files; send only the params part"
+                ),
             ));
         }
         for (field, n) in [

@@ -246,6 +246,21 @@ async fn bad_optimize_requests_are_problems() {
         .await
         .unwrap();
     assert_eq!(list["jobs"].as_array().map_or(0, |a| a.len()), 0, "{list}");
+    // A kind that takes no map names the map part it was sent.
+    let form = reqwest::multipart::Form::new()
+        .text("params", json!({"kind": "calibrate"}).to_string())
+        .part("density", reqwest::multipart::Part::bytes(vec![1, 2, 3]));
+    let p = problem(
+        app.client
+            .post(app.url("/v1/jobs"))
+            .multipart(form)
+            .send()
+            .await
+            .unwrap(),
+        422,
+    )
+    .await;
+    assert_eq!(p["field"], "density", "{p}");
     app.stop().await;
 }
 
