@@ -23,7 +23,7 @@ pub struct InspectArgs {
     /// Print the statistics as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Jumps in a row that the machine reads as a trim.
+    /// Jumps in a row that the machine reads as a trim, 1..=100.
     #[arg(long, default_value_t = 3, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=100))]
     pub trim_jumps: u32,
     /// Hoop to check the design against, WIDTHxHEIGHT in mm.
@@ -66,9 +66,10 @@ pub fn run(a: InspectArgs) -> CliResult {
     };
     limits.validate().map_err(|e| CliError::new("--hoop", e))?;
     let bytes = read_input("FILE", &a.file)?;
-    // A body without its END record is described, and the finding says
-    // so, rather than refused: what a machine makes of such a file is
-    // exactly what inspect is asked.
+    // A body without its END record, cut inside a record or under a
+    // header that cannot be read is described, and the findings say so,
+    // rather than refused: what a machine makes of such a file is exactly
+    // what inspect is asked.
     let design = dst::read_salvaging(&bytes).map_err(|e| CliError::new("FILE", e))?;
     let machine = design.machine_events(trim_jumps);
     let mut report = safety::report(&machine, &limits, trim_jumps);
@@ -102,13 +103,25 @@ pub fn run(a: InspectArgs) -> CliResult {
             "has_end": design.has_end,
             "record_counts": counts,
             "trailing_bytes": design.trailing_bytes,
+            "truncated_bytes": design.truncated_bytes,
+            "header_problems": design.header_problems,
             "report": report,
             "header_findings": findings,
         });
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&v).expect("plain JSON values")
-        );
+        // serde_json escapes C0 controls in strings but writes DEL, C1
+        // (U+009B is a CSI to some terminals) and bidi overrides as they
+        // are: `\uXXXX` is the same JSON string, and safe to print.
+        let text = serde_json::to_string_pretty(&v).expect("plain JSON values");
+        let mut safe = String::with_capacity(text.len());
+        for c in text.chars() {
+            if (c.is_control() && c != '\n') || is_bidi(c) {
+                use std::fmt::Write;
+                let _ = write!(safe, "\\u{:04x}", c as u32);
+            } else {
+                safe.push(c);
+            }
+        }
+        println!("{safe}");
         return Ok(());
     }
     let h = &design.header;
@@ -118,7 +131,12 @@ pub fn run(a: InspectArgs) -> CliResult {
         a.file.display(),
         bytes.len()
     );
-    println!("label:          {}", h.label.as_deref().unwrap_or("-"));
+    // The label is the file's own text: raw, `\x1b]0;…\x07` would retitle
+    // the terminal and `\x1b[2J` clear it.
+    println!(
+        "label:          {}",
+        h.label.as_deref().map_or("-".to_string(), escape_text)
+    );
     println!(
         "header:         ST {} CO {} +X {} -X {} +Y {} -Y {} AX {} AY {}",
         n(h.st),
@@ -141,11 +159,16 @@ pub fn run(a: InspectArgs) -> CliResult {
         );
     } else {
         println!(
-            "records:        {} and NO END record ({} stitch, {} jump, {} colour change)",
+            "records:        {} and NO END record ({} stitch, {} jump, {} colour change){}",
             design.record_total(),
             counts.stitch_records,
             counts.jump_records,
-            counts.color_changes
+            counts.color_changes,
+            if design.truncated_bytes > 0 {
+                format!(", then {} byte(s) of a cut record", design.truncated_bytes)
+            } else {
+                String::new()
+            }
         );
     }
     println!(
@@ -189,7 +212,53 @@ pub fn run(a: InspectArgs) -> CliResult {
         println!("limit:          {v}");
     }
     for f in &findings {
-        println!("header note:    {f}");
+        println!("header note:    {}", escape_message(f));
+    }
+    // Findings quote the header's text too.
+    for p in &design.header_problems {
+        println!(
+            "warning:        unreadable header field, ignored: {}",
+            escape_message(p)
+        );
     }
     Ok(())
+}
+
+/// `s` with every character a terminal could act on written as an escape
+/// (`\x1b`, `\u{9b}`), and `\` as `\\` so that an escape in the file
+/// cannot pass for one of these: control characters (C0, DEL, C1) and the
+/// bidirectional overrides that reorder what is shown.
+pub fn escape_text(s: &str) -> String {
+    escape(s, true)
+}
+
+/// [`escape_text`] for a message of the reader's, whose quotes of the file
+/// are already Rust-escaped (`"\u{1b}"`): its backslashes are its own.
+fn escape_message(s: &str) -> String {
+    escape(s, false)
+}
+
+fn escape(s: &str, backslash: bool) -> String {
+    use std::fmt::Write;
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        let bidi = is_bidi(c);
+        match c {
+            '\\' if backslash => out.push_str("\\\\"),
+            c if (c as u32) < 0x80 && c.is_control() => {
+                let _ = write!(out, "\\x{:02x}", c as u32);
+            }
+            c if c.is_control() || bidi => {
+                let _ = write!(out, "\\u{{{:x}}}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// The bidirectional marks and overrides (LRM, RLM, LRE…RLO, LRI…PDI),
+/// which reorder the text shown around them.
+fn is_bidi(c: char) -> bool {
+    matches!(c, '\u{200e}' | '\u{200f}' | '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}')
 }

@@ -433,33 +433,82 @@ pub fn check_writable(arg: &str, path: &Path) -> CliResult {
 
 /// Write an output file, naming `arg` on failure.
 pub fn write_output(arg: &str, path: &Path, bytes: &[u8]) -> CliResult {
-    check_not_input(arg, path)?;
-    let fail =
-        |e: std::io::Error| CliError::new(arg, format!("cannot write {}: {e}", path.display()));
-    // A device or pipe (/dev/stdout, a FIFO) is written as it is: renaming
-    // over it would replace it.
-    if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
-        return std::fs::write(path, bytes).map_err(fail);
+    write_outputs(&[(arg, path, bytes)])
+}
+
+/// Write the outputs of one run all or none, each naming its argument on
+/// failure: a run that fails must not leave one output of two written
+/// (plan.json beside no machine file looks like a finished run).
+///
+/// A file is written beside itself and renamed into place, so a failed
+/// write (a full disk, a file-size limit, a kill) leaves neither a
+/// half-written file a machine would read nor a lost older one. Every
+/// file is staged so before any is renamed, and devices or pipes
+/// (/dev/stdout, a FIFO: renaming over one would replace it) are written
+/// between the two, so a failure there still leaves every older file as it
+/// was. Only a failed rename, after others succeeded, costs older files:
+/// the ones this run already put in place are removed, as the run wrote
+/// nothing whole.
+pub fn write_outputs(files: &[(&str, &Path, &[u8])]) -> CliResult {
+    for &(arg, path, _) in files {
+        check_not_input(arg, path)?;
     }
-    // A file is written beside itself and renamed into place, so a failed
-    // write (a full disk, a file-size limit, a kill) leaves neither a
-    // half-written file a machine would read nor a lost older one.
-    let dir = directory_of(path);
+    let fail = |arg: &str, path: &Path, e: std::io::Error| {
+        CliError::new(arg, format!("cannot write {}: {e}", path.display()))
+    };
+    let is_device = |path: &Path| std::fs::metadata(path).is_ok_and(|m| !m.is_file());
+    let devices: Vec<bool> = files.iter().map(|&(_, p, _)| is_device(p)).collect();
+    // (index into `files`, its temporary)
+    let mut staged: Vec<(usize, PathBuf)> = Vec::new();
+    let drop_staged = |staged: &[(usize, PathBuf)]| {
+        for (_, tmp) in staged {
+            let _ = std::fs::remove_file(tmp);
+        }
+    };
+    for (i, &(arg, path, bytes)) in files.iter().enumerate() {
+        if devices[i] {
+            continue;
+        }
+        let tmp = partial_path(path);
+        if let Err(e) = std::fs::write(&tmp, bytes) {
+            let _ = std::fs::remove_file(&tmp);
+            drop_staged(&staged);
+            return Err(fail(arg, path, e));
+        }
+        staged.push((i, tmp));
+    }
+    for (i, &(arg, path, bytes)) in files.iter().enumerate() {
+        if devices[i]
+            && let Err(e) = std::fs::write(path, bytes)
+        {
+            drop_staged(&staged);
+            return Err(fail(arg, path, e));
+        }
+    }
+    for (k, (i, tmp)) in staged.iter().enumerate() {
+        let (arg, path, _) = files[*i];
+        if let Err(e) = std::fs::rename(tmp, path) {
+            drop_staged(&staged[k..]);
+            for (j, _) in &staged[..k] {
+                let _ = std::fs::remove_file(files[*j].1);
+            }
+            return Err(fail(arg, path, e));
+        }
+    }
+    Ok(())
+}
+
+/// The temporary beside `path` that [`write_outputs`] writes first
+/// (hidden, and named by the process so that two runs do not share one).
+fn partial_path(path: &Path) -> PathBuf {
     let name = path.file_name().map_or_else(
         || std::ffi::OsString::from("out"),
         std::ffi::OsStr::to_os_string,
     );
-    let mut tmp = dir.to_path_buf();
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(&name);
     tmp_name.push(format!(".{}.partial", std::process::id()));
-    tmp.push(tmp_name);
-    let written = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(fail(e));
-    }
-    Ok(())
+    directory_of(path).join(tmp_name)
 }
 
 /// A progress bar on stderr when it is a terminal, hidden otherwise.

@@ -124,8 +124,16 @@ pub fn run(a: OptimizeArgs) -> CliResult {
         }
         None => None,
     };
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| CliError::new("--out", format!("cannot create {}: {e}", a.out.display())))?;
+    // --out is made when the first file is written into it, not now: the
+    // optimizer checks a --resume checkpoint (method, seed, scenario, its
+    // state) before its first generation, and a refused one must not leave
+    // an empty directory behind. Whether it can be made is checked now, so
+    // that a long run does not end in "cannot create".
+    check_out_dir(&a.out)?;
+    let make_out = || {
+        std::fs::create_dir_all(&a.out)
+            .map_err(|e| CliError::new("--out", format!("cannot create {}: {e}", a.out.display())))
+    };
     let ck_path = a.out.join("checkpoint.json");
     let mut ck_error: Option<CliError> = None;
     let pb = progress_bar(config.generations as u64, "optimize");
@@ -142,7 +150,9 @@ pub fn run(a: OptimizeArgs) -> CliResult {
             }
             match serde_json::to_vec(c) {
                 Ok(bytes) => {
-                    if let Err(e) = write_output("--out", &ck_path, &bytes) {
+                    if let Err(e) =
+                        make_out().and_then(|()| write_output("--out", &ck_path, &bytes))
+                    {
                         ck_error = Some(e);
                     }
                 }
@@ -173,6 +183,8 @@ pub fn run(a: OptimizeArgs) -> CliResult {
         .map_err(|e| CliError::new("optimize", e))?;
     report.result["run"]["optimize_time_s"] = serde_json::json!(opt_time);
     report.result["run"]["total_time_s"] = serde_json::json!(t0.elapsed().as_secs_f64());
+    // A run stopped before its first generation has written nothing yet.
+    make_out()?;
     for f in &report.files {
         write_output("--out", &a.out.join(&f.name), &f.bytes)?;
     }
@@ -223,4 +235,40 @@ pub fn run(a: OptimizeArgs) -> CliResult {
         opt_time
     );
     Ok(())
+}
+
+/// Refuse, before the work, an --out that cannot become the run's
+/// directory: a file, or missing under a directory that takes no new
+/// entry (its nearest existing ancestor is probed as `check_writable`
+/// probes a file's directory).
+fn check_out_dir(out: &Path) -> CliResult {
+    let mut existing = out;
+    while !existing.as_os_str().is_empty() && std::fs::metadata(existing).is_err() {
+        existing = existing.parent().unwrap_or(Path::new(""));
+    }
+    if existing.as_os_str().is_empty() {
+        existing = Path::new(".");
+    }
+    if !std::fs::metadata(existing).is_ok_and(|m| m.is_dir()) {
+        return Err(CliError::new(
+            "--out",
+            format!(
+                "cannot create {}: {} is not a directory",
+                out.display(),
+                existing.display()
+            ),
+        ));
+    }
+    // Only the directory matters: a name no file of a run has.
+    let probe = existing.join(format!(".anistitch.{}.out", std::process::id()));
+    super::check_writable("--out", &probe).map_err(|_| {
+        CliError::new(
+            "--out",
+            format!(
+                "cannot create {}: {} is not writable",
+                out.display(),
+                existing.display()
+            ),
+        )
+    })
 }

@@ -5,13 +5,15 @@
 //! `anistitch::pipeline`. Every bad argument is a one-line [`CliError`]
 //! naming it (exit status 2).
 
-use super::{CliError, CliResult, OutputKind, check_outputs, read_input, write_output};
+use super::{CliError, CliResult, OutputKind, check_outputs, read_input, write_outputs};
+use anistitch::MachineLimits;
 use anistitch::export::{ExportConfig, Format, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
+use anistitch::needle::{GRID_ROUNDING_MM, LimitError};
 use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
 use anistitch::planning::PlanningError;
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 #[derive(Args)]
@@ -47,15 +49,15 @@ pub struct PlanArgs {
     /// Choose ω so that the SCR lands near this value.
     #[arg(long, allow_negative_numbers = true)]
     target_scr: Option<f64>,
-    /// α of the cost functions (> 1).
-    #[arg(long, allow_negative_numbers = true)]
-    alpha: Option<f64>,
-    /// β of the cost functions (> 1).
-    #[arg(long, allow_negative_numbers = true)]
-    beta: Option<f64>,
-    /// Neighbour radius in mm.
-    #[arg(long, allow_negative_numbers = true)]
-    radius: Option<f64>,
+    /// α of the thesis cost functions, in [1, 1e6].
+    #[arg(long, allow_negative_numbers = true, default_value_t = anistitch::planning::cost::DEFAULT_ALPHA)]
+    alpha: f64,
+    /// β of the thesis cost functions, in [1, 1e6].
+    #[arg(long, allow_negative_numbers = true, default_value_t = anistitch::planning::cost::DEFAULT_BETA)]
+    beta: f64,
+    /// Neighbour radius in mm, in (0, 100].
+    #[arg(long, allow_negative_numbers = true, default_value_t = PlanParams::default().radius_mm)]
+    radius: f64,
     /// No-go boundaries: a JSON list of polylines, each a list of [x, y] mm,
     /// in a file or inline (a value starting with `[`, e.g.
     /// '[[[50,10],[50,90]]]').
@@ -64,15 +66,21 @@ pub struct PlanArgs {
     /// Fabric size in mm, WIDTHxHEIGHT.
     #[arg(long, default_value = "100x100", allow_hyphen_values = true)]
     fabric_mm: String,
-    /// Longest stitch in mm.
-    #[arg(long, allow_negative_numbers = true)]
+    // The limits stay options, their defaults written into the help
+    // rather than given to clap: a conflict of two limits is said under
+    // the flag the user gave, so which were given must be known.
+    #[arg(long, allow_negative_numbers = true,
+          help = format!("Longest stitch in mm, in [0.5, 12.7] [default: {}]", MachineLimits::default().max_stitch_mm))]
     max_stitch: Option<f64>,
-    /// Shortest stitch in mm.
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true,
+          help = format!("Shortest stitch in mm, in [0, 5]; --max-stitch must be at least 2 × it + 0.43 mm [default: {}]", MachineLimits::default().min_stitch_mm))]
     min_stitch: Option<f64>,
-    /// Most penetrations within the hole radius of one point.
-    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=1000),
+          help = format!("Most penetrations within {} mm of one point, 1..=1000 [default: {}]",
+                         MachineLimits::default().hole_radius_mm, MachineLimits::default().max_penetrations))]
     max_penetrations: Option<u32>,
+    /// Seed of every random choice (sampling, planner): the same inputs
+    /// and seed give a byte-identical plan.json.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Output plan.json.
@@ -133,6 +141,76 @@ pub fn plan_error(e: PlanError) -> CliError {
         PlanError::Cancelled => "plan",
     };
     CliError::new(arg, e)
+}
+
+/// A machine limit of `a` refused by [`MachineLimits::validate_for_planning`],
+/// in flag vocabulary: a limit out of its own range under its flag; two
+/// stitch lengths that conflict under the flag the user gave (the
+/// shortest's when both), naming the other with its value or default.
+fn limit_error(e: &LimitError, a: &PlanArgs) -> CliError {
+    use anistitch::fields::number;
+    let d = MachineLimits::default();
+    let flag = match e.field {
+        "max_stitch_mm" => "--max-stitch",
+        "min_stitch_mm" => "--min-stitch",
+        "max_penetrations" => "--max-penetrations",
+        // No flag of `plan` sets the others: the library's own words.
+        _ => return CliError::new("--limits", e),
+    };
+    if !e.max_excluded && e.why.is_none() {
+        return CliError::new(
+            flag,
+            format!(
+                "{} is outside the allowed range {}",
+                number(e.value),
+                e.range()
+            ),
+        );
+    }
+    let given = |v: Option<f64>, default: f64| match v {
+        Some(v) => number(v),
+        None => format!("(default {})", number(default)),
+    };
+    let (min, max) = (
+        a.min_stitch.unwrap_or(d.min_stitch_mm),
+        a.max_stitch.unwrap_or(d.max_stitch_mm),
+    );
+    let min_text = format!("--min-stitch {}", given(a.min_stitch, d.min_stitch_mm));
+    let max_text = format!("--max-stitch {}", given(a.max_stitch, d.max_stitch_mm));
+    let on_max = a.max_stitch.is_some() && a.min_stitch.is_none();
+    // 3 × the grid rounding, shown to 0.01 mm rounded up: the margin the
+    // split stitches need (0.43 mm).
+    let ceil = |v: f64| (v * 100.0).ceil() / 100.0;
+    let margin = number(ceil(3.0 * GRID_ROUNDING_MM));
+    let split = "a move longer than --max-stitch is split in stitches that must each stay over --min-stitch once rounded to the machine's 0.1 mm grid";
+    let message = match (e.max_excluded, on_max) {
+        (true, true) => format!(
+            "{} is not longer than {min_text}: the longest stitch must be longer than the shortest",
+            number(max)
+        ),
+        (true, false) => format!(
+            "{} is not shorter than {max_text}: the shortest stitch must be shorter than the longest",
+            number(min)
+        ),
+        (false, true) => format!(
+            "{} is below {} mm, 2 × {min_text} + {margin} mm: {split}",
+            number(max),
+            number(ceil(2.0 * min + 3.0 * GRID_ROUNDING_MM))
+        ),
+        (false, false) => format!(
+            "{} is above {}, the most {max_text} allows: {split}, so --max-stitch must be at least 2 × --min-stitch + {margin} mm",
+            number(min),
+            number(e.max)
+        ),
+    };
+    CliError::new(
+        if on_max {
+            "--max-stitch"
+        } else {
+            "--min-stitch"
+        },
+        message,
+    )
 }
 
 /// Parse a points CSV: optional header line, then `x,y` in mm per line.
@@ -207,15 +285,9 @@ pub fn run(a: PlanArgs) -> CliResult {
         seed: a.seed,
         ..Default::default()
     };
-    if let Some(v) = a.alpha {
-        params.alpha = v;
-    }
-    if let Some(v) = a.beta {
-        params.beta = v;
-    }
-    if let Some(v) = a.radius {
-        params.radius_mm = v;
-    }
+    params.alpha = a.alpha;
+    params.beta = a.beta;
+    params.radius_mm = a.radius;
     if let Some(v) = a.max_stitch {
         params.limits.max_stitch_mm = v;
     }
@@ -225,6 +297,12 @@ pub fn run(a: PlanArgs) -> CliResult {
     if let Some(v) = a.max_penetrations {
         params.limits.max_penetrations = v;
     }
+    // Checked here, before any map is read, where the flags given are
+    // known (the planner checks them too, in its own field names).
+    params
+        .limits
+        .validate_for_planning()
+        .map_err(|e| limit_error(&e, &a))?;
     if let Some(path) = &a.boundaries {
         // Inline JSON: a polyline list always starts with `[`, and a file
         // of that name, however unlikely, still wins.
@@ -322,24 +400,45 @@ pub fn run(a: PlanArgs) -> CliResult {
             ));
         }
     };
-    write_output("--out", &a.out, &doc.to_json())?;
-    if let Some(p) = &a.preview {
-        write_output("--preview", p, &doc.preview_png(a.preview_px))?;
+    // Every output is made (the machine file checked against its limits)
+    // before any is written: a refused DST must not leave plan.json and a
+    // preview behind as if the run had succeeded.
+    let dst = match &a.dst {
+        Some(p) => {
+            // Written as `export` and the service write the same plan.
+            let cfg = ExportConfig::for_fabric(
+                fabric.width_mm,
+                fabric.height_mm,
+                params.limits,
+                &p.to_string_lossy(),
+            );
+            let out = export(&doc.needle_events, Format::Dst, &cfg)
+                .map_err(|e| super::export::export_error(e, "--dst"))?;
+            Some((p, out))
+        }
+        None => None,
+    };
+    let json = doc.to_json();
+    let preview = a
+        .preview
+        .as_ref()
+        .map(|p| (p, doc.preview_png(a.preview_px)));
+    let reversed = match (&a.reversed_map, &direction) {
+        (Some(p), Some(d)) => Some((p, doc.reversed_map_png(d))),
+        _ => None,
+    };
+    let mut files: Vec<(&str, &Path, &[u8])> = vec![("--out", &a.out, &json)];
+    if let Some((p, bytes)) = &preview {
+        files.push(("--preview", p, bytes));
     }
-    if let (Some(p), Some(d)) = (&a.reversed_map, &direction) {
-        write_output("--reversed-map", p, &doc.reversed_map_png(d))?;
+    if let Some((p, bytes)) = &reversed {
+        files.push(("--reversed-map", p, bytes));
     }
-    if let Some(p) = &a.dst {
-        // Written as `export` and the service write the same plan.
-        let cfg = ExportConfig::for_fabric(
-            fabric.width_mm,
-            fabric.height_mm,
-            params.limits,
-            &p.to_string_lossy(),
-        );
-        let out = export(&doc.needle_events, Format::Dst, &cfg)
-            .map_err(|e| super::export::export_error(e, "--dst"))?;
-        write_output("--dst", p, &out.bytes)?;
+    if let Some((p, out)) = &dst {
+        files.push(("--dst", p, &out.bytes));
+    }
+    write_outputs(&files)?;
+    if let Some((p, out)) = &dst {
         super::export::print_report(p, Format::Dst, &out.report);
     }
     let s = &doc.stats;

@@ -57,8 +57,9 @@ pub struct SimulateArgs {
     omega: Option<f64>,
     #[arg(long, value_enum, default_value = "default")]
     stiffness: StiffnessArg,
-    /// Particles per side of the lattice.
-    #[arg(long, default_value_t = 30)]
+    /// Particles per side of the lattice, 2..=300.
+    #[arg(long, default_value_t = 30,
+          help = format!("Particles per side of the lattice, 2..={}", anistitch::sim::MAX_LATTICE))]
     lattice: i64,
     /// Base spring stiffness k_b (N/m; default 100).
     #[arg(long)]

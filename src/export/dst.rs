@@ -322,14 +322,24 @@ pub struct DstDesign {
     /// Whether the body ends with the END record 00 00 F3. Only
     /// [`read_salvaging`] returns a design without one.
     pub has_end: bool,
+    /// Bytes after the last whole record of a body cut inside a record
+    /// (1 or 2; 0 otherwise). Only [`read_salvaging`] returns such a design.
+    pub truncated_bytes: usize,
+    /// Header fields that could not be read, each as the error [`read`]
+    /// would refuse the file with (offset and reason); the fields read are
+    /// in `header`. Only [`read_salvaging`] returns any.
+    pub header_problems: Vec<String>,
 }
 
-/// Whether a body without its END record is an error.
+/// How much of a damaged file is refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum EndRecord {
-    Required,
-    /// Read to the end of the file (whole records only).
-    Optional,
+enum Reading {
+    /// Every structural fault is an error.
+    Strict,
+    /// The records are read whatever the header says (its faults listed),
+    /// to the end of the file when END is missing, and a record cut short
+    /// at the end of the file is counted rather than refused.
+    Salvaging,
 }
 
 /// Why a DST file was refused.
@@ -366,23 +376,32 @@ pub enum DstReadError {
 /// variants (CR or LF separators, missing fields, extension fields, a
 /// missing 0x1A, space or NUL padding, an `ST` that disagrees). Never panics.
 pub fn read(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
-    read_with(bytes, EndRecord::Required)
+    read_with(bytes, Reading::Strict)
 }
 
-/// As [`read`], except that a body of whole records without the END
-/// record is read to the end of the file (`has_end` false) instead of
-/// refused: some generators and truncated copies leave it out, and a tool
-/// that reports what a machine will do must still say what is there.
-/// Every other structural error is refused as by `read`.
+/// As [`read`], but for a tool that reports what a machine will do with
+/// any file, which must still say what is there when [`read`] would refuse
+/// it (machines ignore the header; some generators and cut copies leave
+/// out the END record). Header fields that cannot be read are listed in
+/// `header_problems` and left out of `header`; a body without the END
+/// record is read to the end of the file (`has_end` false), and one cut
+/// inside its last record keeps its whole records (`truncated_bytes`).
+/// A 512-byte header with no record is a design of no record. Refused
+/// still: a file shorter than the header, and a record without the fixed
+/// bits every record sets (no longer a DST body).
 pub fn read_salvaging(bytes: &[u8]) -> Result<DstDesign, DstReadError> {
-    read_with(bytes, EndRecord::Optional)
+    read_with(bytes, Reading::Salvaging)
 }
 
-fn read_with(bytes: &[u8], end: EndRecord) -> Result<DstDesign, DstReadError> {
-    if bytes.len() < HEADER_LEN + 3 {
+fn read_with(bytes: &[u8], how: Reading) -> Result<DstDesign, DstReadError> {
+    let min = match how {
+        Reading::Strict => HEADER_LEN + 3,
+        Reading::Salvaging => HEADER_LEN,
+    };
+    if bytes.len() < min {
         return Err(DstReadError::TooShort { len: bytes.len() });
     }
-    let header = parse_header(&bytes[..HEADER_LEN])?;
+    let (header, header_problems) = parse_header(&bytes[..HEADER_LEN], how)?;
     let body = &bytes[HEADER_LEN..];
     let mut records = Vec::with_capacity(body.len() / 3);
     let mut chunks = body.chunks_exact(3);
@@ -404,6 +423,8 @@ fn read_with(bytes: &[u8], end: EndRecord) -> Result<DstDesign, DstReadError> {
                 records,
                 trailing_bytes: trailing,
                 has_end: true,
+                truncated_bytes: 0,
+                header_problems,
             });
         } else if r[2] & 0xC3 == 0xC3 {
             DstCommand::ColorChange
@@ -417,19 +438,22 @@ fn read_with(bytes: &[u8], end: EndRecord) -> Result<DstDesign, DstReadError> {
         let (dx, dy) = decode_displacement(r);
         records.push(DstRecord { dx, dy, command });
     }
-    if !chunks.remainder().is_empty() {
+    let truncated_bytes = chunks.remainder().len();
+    if truncated_bytes > 0 && how == Reading::Strict {
         return Err(DstReadError::Truncated {
             len: bytes.len(),
             index: records.len(),
             offset: HEADER_LEN + 3 * records.len(),
         });
     }
-    if end == EndRecord::Optional {
+    if how == Reading::Salvaging {
         return Ok(DstDesign {
             header,
             records,
             trailing_bytes: 0,
             has_end: false,
+            truncated_bytes,
+            header_problems,
         });
     }
     Err(DstReadError::MissingEnd {
@@ -437,15 +461,27 @@ fn read_with(bytes: &[u8], end: EndRecord) -> Result<DstDesign, DstReadError> {
     })
 }
 
-fn parse_header(h: &[u8]) -> Result<DstHeader, DstReadError> {
+/// The header's fields, and (salvaging) the faults of those that could not
+/// be read; strictly, the first fault is the error.
+fn parse_header(h: &[u8], how: Reading) -> Result<(DstHeader, Vec<String>), DstReadError> {
     let end = h.iter().position(|&b| b == 0x1A).unwrap_or(h.len());
     let text = &h[..end];
     let mut out = DstHeader::default();
+    let mut problems = Vec::new();
     let blank = |b: u8| b == b' ' || b == 0;
     if text.iter().all(|&b| blank(b) || b == b'\r' || b == b'\n') {
         // Some generators leave the header empty; the body still stands.
-        return Ok(out);
+        return Ok((out, problems));
     }
+    // Strictly a fault refuses the file; salvaging, it is listed and the
+    // field skipped, since machines sew the records whatever it says.
+    let mut fault = |e: DstReadError| match how {
+        Reading::Strict => Err(e),
+        Reading::Salvaging => {
+            problems.push(e.to_string());
+            Ok(())
+        }
+    };
     let mut start = 0;
     let mut first = true;
     while start < text.len() {
@@ -466,16 +502,18 @@ fn parse_header(h: &[u8]) -> Result<DstHeader, DstReadError> {
             reason,
         };
         if field.len() < 3 || field[2] != b':' || !field[..2].iter().all(|b| b.is_ascii_graphic()) {
-            return Err(bad(format!(
+            fault(bad(format!(
                 "expected a field `XX:value`, found {:?}",
                 String::from_utf8_lossy(&field[..field.len().min(16)])
-            )));
+            )))?;
+            first = false;
+            continue;
         }
         let name = String::from_utf8_lossy(&field[..2]).to_string();
         if first && name != "LA" {
-            return Err(bad(format!(
+            fault(bad(format!(
                 "the header must start with `LA:`, found `{name}:`"
-            )));
+            )))?;
         }
         first = false;
         let raw = &field[3..];
@@ -489,9 +527,10 @@ fn parse_header(h: &[u8]) -> Result<DstHeader, DstReadError> {
             .iter()
             .all(|&b| b.is_ascii() && (b.is_ascii_graphic() || blank(b) || b == b'\t'))
         {
-            return Err(bad(format!(
+            fault(bad(format!(
                 "field {name} holds bytes that are not printable ASCII"
-            )));
+            )))?;
+            continue;
         }
         let value = String::from_utf8_lossy(raw)
             .trim_matches(|c| c == ' ' || c == '\0')
@@ -510,31 +549,35 @@ fn parse_header(h: &[u8]) -> Result<DstHeader, DstReadError> {
             _ => None,
         };
         match slot {
-            Some(slot) => {
-                *slot = Some(
-                    parse_number(&value)
-                        .ok_or_else(|| bad(format!("field {name} is not a number: {value:?}")))?,
-                )
-            }
+            Some(slot) => match parse_number(&value) {
+                Ok(v) => *slot = Some(v),
+                Err(why) => fault(bad(format!("field {name} {why}: {value:?}")))?,
+            },
             None => out.other.push((name, value)),
         }
     }
-    Ok(out)
+    Ok((out, problems))
 }
 
 /// `"+   10"`, `"-  250"`, `"     4"`, `"0"`: sign, optional spaces, digits.
-fn parse_number(s: &str) -> Option<i64> {
+/// The error says why not, to follow `field XX`.
+fn parse_number(s: &str) -> Result<i64, &'static str> {
     let s = s.trim();
-    let (neg, rest) = match s.as_bytes().first()? {
+    let nan = "is not a number";
+    let (neg, rest) = match s.as_bytes().first().ok_or(nan)? {
         b'+' => (false, s[1..].trim_start()),
         b'-' => (true, s[1..].trim_start()),
         _ => (false, s),
     };
-    if rest.is_empty() || rest.len() > 12 || !rest.bytes().all(|b| b.is_ascii_digit()) {
-        return None;
+    if rest.is_empty() || !rest.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(nan);
     }
-    let v: i64 = rest.parse().ok()?;
-    Some(if neg { -v } else { v })
+    // No header field is wider than 12 digits; more is not a count.
+    if rest.len() > 12 {
+        return Err("is too large a number");
+    }
+    let v: i64 = rest.parse().map_err(|_| nan)?;
+    Ok(if neg { -v } else { v })
 }
 
 /// Counts of a record list as machines read it.
@@ -671,6 +714,13 @@ impl DstDesign {
         let h = &self.header;
         let c = self.record_counts();
         let with_end = self.record_total() as i64;
+        if self.truncated_bytes > 0 {
+            f.push(format!(
+                "the file is cut inside record {}: its last {} byte(s) are not a whole record and are not read",
+                self.records.len() + 1,
+                self.truncated_bytes
+            ));
+        }
         if !self.has_end {
             f.push(format!(
                 "the body has no END record 00 00 F3: it stops after record {}, where a machine may refuse the file or stop without ending the design",
@@ -1067,8 +1117,7 @@ mod tests {
         // Whole records but no END.
         let e = read(&ok[..ok.len() - 3]).unwrap_err();
         assert_eq!(e, DstReadError::MissingEnd { records: 2 });
-        // Salvaged: both records, no END, and the finding says so; a cut
-        // inside a record is still refused.
+        // Salvaged: both records, no END, and the finding says so.
         let d = read_salvaging(&ok[..ok.len() - 3]).unwrap();
         assert_eq!(
             (d.records.len(), d.has_end, d.record_total()),
@@ -1081,10 +1130,28 @@ mod tests {
             d.header_findings()
         );
         assert_eq!(read_salvaging(&ok).unwrap(), read(&ok).unwrap());
-        assert!(matches!(
-            read_salvaging(&ok[..ok.len() - 4]),
-            Err(DstReadError::Truncated { index: 1, .. })
-        ));
+        // Salvaged, a cut inside a record keeps the whole one before it
+        // and counts the two bytes left over.
+        let d = read_salvaging(&ok[..ok.len() - 4]).unwrap();
+        assert_eq!(
+            (d.records.len(), d.truncated_bytes, d.has_end),
+            (1, 2, false)
+        );
+        assert_eq!(d.records[0], read(&ok).unwrap().records[0]);
+        assert!(
+            d.header_findings()[0].contains("cut inside record 2"),
+            "{:?}",
+            d.header_findings()
+        );
+        // Only a file shorter than the header is refused.
+        assert_eq!(
+            read_salvaging(&ok[..HEADER_LEN - 1]),
+            Err(DstReadError::TooShort {
+                len: HEADER_LEN - 1
+            })
+        );
+        let d = read_salvaging(&ok[..HEADER_LEN]).unwrap();
+        assert_eq!((d.records.len(), d.has_end), (0, false));
         // A record without its fixed bits.
         let mut bad = ok.clone();
         bad[HEADER_LEN + 2] = 0x00;
@@ -1179,6 +1246,8 @@ mod tests {
             records,
             trailing_bytes: 0,
             has_end: true,
+            truncated_bytes: 0,
+            header_problems: Vec::new(),
         };
         assert_eq!(design.travel_bounds(), Some([0, 0, 1495, 50]));
         let limits = MachineLimits::default(); // a 100 × 100 mm hoop
@@ -1205,12 +1274,60 @@ mod tests {
     }
 
     #[test]
+    fn salvaging_reads_the_records_under_any_header_and_lists_its_faults() {
+        // Two +1 mm stitches (05 00 03, notes §1.4) and END.
+        let body = hex("050003 050003 0000f3");
+        let with = |h: Vec<u8>| {
+            let mut f = h;
+            f.extend(&body);
+            f
+        };
+        let cases: Vec<(Vec<u8>, &str)> = vec![
+            (
+                with(header(&["LA:x\r", "CO:abc\r"])),
+                "field CO is not a number",
+            ),
+            (
+                with(header(&["LA:x\r", "ST:99999999999999999999999\r"])),
+                "field ST is too large",
+            ),
+            (with(header(&["la:x\r"])), "must start with `LA:`"),
+            (
+                with(header(&["ST:      3\r", "LA:y\r"])),
+                "must start with `LA:`",
+            ),
+            (with(vec![0xFF; HEADER_LEN]), "expected a field"),
+        ];
+        for (file, fault) in &cases {
+            assert!(read(file).is_err(), "{fault}: the strict reader refuses");
+            let d = read_salvaging(file).unwrap();
+            assert_eq!(d.records.len(), 2, "{fault}");
+            assert!(d.records.iter().all(|r| (r.dx, r.dy) == (10, 0)));
+            assert!(d.has_end);
+            assert_eq!(d.header_problems.len(), 1, "{:?}", d.header_problems);
+            assert!(
+                d.header_problems[0].contains(fault),
+                "{:?}",
+                d.header_problems
+            );
+        }
+        // The fields that could be read are kept: the label after `ST:`,
+        // and ST itself.
+        let d = read_salvaging(&cases[3].0).unwrap();
+        assert_eq!(
+            (d.header.label.as_deref(), d.header.st),
+            (Some("y"), Some(3))
+        );
+        assert_eq!(read_salvaging(&cases[0].0).unwrap().header.co, None);
+    }
+
+    #[test]
     fn header_numbers_parse_with_signs_and_spaces() {
-        assert_eq!(parse_number("+   10"), Some(10));
-        assert_eq!(parse_number("-  250"), Some(-250));
-        assert_eq!(parse_number("      4"), Some(4));
-        assert_eq!(parse_number("1x"), None);
-        assert_eq!(parse_number("-"), None);
-        assert_eq!(parse_number(""), None);
+        assert_eq!(parse_number("+   10"), Ok(10));
+        assert_eq!(parse_number("-  250"), Ok(-250));
+        assert_eq!(parse_number("      4"), Ok(4));
+        assert!(parse_number("1x").is_err());
+        assert!(parse_number("-").is_err());
+        assert!(parse_number("").is_err());
     }
 }

@@ -146,6 +146,8 @@ fn resume_continues_to_the_same_result() {
         "--resume",
     );
     assert!(e.contains("seed = 1") && e.contains("9"), "{e}");
+    // Refused before --out is made: no empty directory is left behind.
+    assert!(!dir.path().join("other").exists());
     // A checkpoint whose optimizer state does not hold together is blamed
     // on --resume, not on --method.
     std::fs::create_dir(dir.path().join("bad")).unwrap();
@@ -164,6 +166,27 @@ fn resume_continues_to_the_same_result() {
         "--resume",
     );
     assert!(e.contains("sigma"), "{e}");
+    assert!(!dir.path().join("bad-out").exists());
+    // Another scenario: refused, and nothing made either (in a new
+    // directory two levels deep, neither level).
+    let mut g: Vec<String> = args("6", "deep/er");
+    g[2] = "table".into();
+    g.extend(["--resume".to_string(), "part".to_string()]);
+    let e = cli_err(
+        dir.path(),
+        &g.iter().map(String::as_str).collect::<Vec<_>>(),
+        "--resume",
+    );
+    assert!(e.contains("scenario"), "{e}");
+    assert!(!dir.path().join("deep").exists());
+    // An --out that cannot become a directory is refused before the work.
+    std::fs::write(dir.path().join("a-file"), b"x").unwrap();
+    let h: Vec<String> = args("6", "a-file/run");
+    cli_err(
+        dir.path(),
+        &h.iter().map(String::as_str).collect::<Vec<_>>(),
+        "not a directory",
+    );
     let full = read_json(&dir.path().join("full/result.json"));
     let part = read_json(&dir.path().join("part/result.json"));
     assert_eq!(full["weights"], part["weights"]);

@@ -839,3 +839,214 @@ fn tsp_sews_tour_edges_longer_than_the_longest_stitch_in_pieces() {
     assert!(sewn > doc.points.len(), "{sewn} stitches");
     check_limits(&doc);
 }
+
+#[test]
+fn a_refused_dst_leaves_none_of_the_requested_outputs() {
+    let d = scratch();
+    let dir = d.path();
+    maps(dir);
+    // A 200 mm fabric on the 100 mm hoop --dst assumes: the machine file
+    // is refused, so the run wrote nothing whole.
+    cli_err(
+        dir,
+        &[
+            "plan",
+            "--density",
+            "flat.png",
+            "--points",
+            "300",
+            "--planner",
+            "tree",
+            "--fabric-mm",
+            "200x200",
+            "--out",
+            "big.json",
+            "--preview",
+            "big.png",
+            "--dst",
+            "big.dst",
+        ],
+        "--dst",
+    );
+    for f in ["big.json", "big.png", "big.dst"] {
+        assert!(!dir.join(f).exists(), "{f} was written");
+    }
+    // A plan with no stitch (one point) has no machine file either; an
+    // older plan.json under --out is left as it was.
+    std::fs::write(dir.join("one.csv"), "x,y\n50,50\n").unwrap();
+    std::fs::write(dir.join("old.json"), "older").unwrap();
+    cli_err(
+        dir,
+        &[
+            "plan",
+            "--points-csv",
+            "one.csv",
+            "--planner",
+            "tree",
+            "--out",
+            "old.json",
+            "--dst",
+            "one.dst",
+        ],
+        "--dst",
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("old.json")).unwrap(),
+        "older"
+    );
+    assert!(!dir.join("one.dst").exists());
+    // A device that refuses the write (a full disk) fails the run before
+    // any file is put in place.
+    if Path::new("/dev/full").exists() {
+        cli_err(
+            dir,
+            &[
+                "plan",
+                "--density",
+                "flat.png",
+                "--points",
+                "50",
+                "--planner",
+                "tree",
+                "--out",
+                "full.json",
+                "--preview",
+                "/dev/full",
+            ],
+            "--preview",
+        );
+        assert!(!dir.join("full.json").exists());
+    }
+    // No temporary is left beside the outputs.
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| n.ends_with(".partial"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn conflicting_stitch_limits_are_said_under_the_flag_given() {
+    let d = scratch();
+    let dir = d.path();
+    maps(dir);
+    let run = |extra: &[&str], needle: &str| {
+        let mut args = vec![
+            "plan",
+            "--density",
+            "flat.png",
+            "--points",
+            "50",
+            "--planner",
+            "tree",
+            "--out",
+            "x.json",
+        ];
+        args.extend_from_slice(extra);
+        let e = cli_err(dir, &args, needle);
+        // Flag vocabulary only: no field name of the library's.
+        assert!(!e.contains("_mm") && !e.contains("limits:"), "{e}");
+        e
+    };
+    // Only --max-stitch given: 1 mm cannot split a long move into stitches
+    // over the default 0.5 mm (2 × 0.5 + 0.43 = 1.43 mm).
+    let e = run(
+        &["--max-stitch", "1"],
+        "error: --max-stitch: 1 is below 1.43 mm",
+    );
+    assert!(e.contains("--min-stitch (default 0.5)"), "{e}");
+    let e = run(
+        &["--max-stitch", "0.5"],
+        "error: --max-stitch: 0.5 is not longer",
+    );
+    assert!(e.contains("--min-stitch (default 0.5)"), "{e}");
+    // Both given: under --min-stitch, naming --max-stitch's value.
+    let e = run(
+        &["--min-stitch", "3", "--max-stitch", "2"],
+        "error: --min-stitch: 3 is not shorter than --max-stitch 2",
+    );
+    assert!(!e.contains("default"), "{e}");
+    // (4 − 3 × 0.1·√2) / 2 = 1.788…, shown rounded down.
+    run(
+        &["--min-stitch", "3", "--max-stitch", "4"],
+        "error: --min-stitch: 3 is above 1.78, the most --max-stitch 4 allows",
+    );
+    // One limit out of its own range.
+    run(
+        &["--min-stitch", "13"],
+        "error: --min-stitch: 13 is outside the allowed range 0..=5",
+    );
+    assert!(!dir.join("x.json").exists());
+}
+
+#[test]
+fn help_states_the_ranges_and_defaults_the_code_uses() {
+    let d = scratch();
+    let dir = d.path();
+    let help = cli_ok(dir, &["plan", "--help"]);
+    let flag = |name: &str| -> String {
+        let at = help
+            .find(&format!("      {name} <"))
+            .unwrap_or_else(|| panic!("no {name} in {help}"));
+        let rest = &help[at + 6..];
+        let end = rest.find("\n      -").unwrap_or(rest.len());
+        rest[..end].split_whitespace().collect::<Vec<_>>().join(" ")
+    };
+    // The defaults README.md gives.
+    for (name, expected) in [
+        ("--alpha", "[1, 1e6] [default: 2]"),
+        ("--beta", "[1, 1e6] [default: 1.5]"),
+        ("--radius", "[default: 5]"),
+        ("--max-stitch", "[default: 12.1]"),
+        ("--min-stitch", "[default: 0.5]"),
+        ("--max-penetrations", "[default: 8]"),
+        ("--seed", "byte-identical plan.json [default: 0]"),
+    ] {
+        let text = flag(name);
+        assert!(text.contains(expected), "{name}: {text}");
+    }
+    assert!(!help.contains("(> 1)"), "{help}");
+    // The ends of the ranges said are accepted and just beyond them
+    // refused. α = 1 exactly, on a tiny plan.
+    cli_ok(
+        dir,
+        &["maps", "example", "flat", "--size", "32", "--out", "f.png"],
+    );
+    cli_ok(
+        dir,
+        &[
+            "plan",
+            "--density",
+            "f.png",
+            "--points",
+            "20",
+            "--planner",
+            "tree",
+            "--alpha",
+            "1",
+            "--beta",
+            "1",
+            "--out",
+            "a.json",
+        ],
+    );
+    let sim = cli_ok(dir, &["simulate", "--help"]);
+    assert!(sim.contains("2..=300"), "{sim}");
+    let e = cli_err(
+        dir,
+        &[
+            "simulate",
+            "--scenario",
+            "table",
+            "--lattice",
+            "301",
+            "--out",
+            "s.json",
+        ],
+        "--lattice",
+    );
+    assert!(e.contains("2..=300"), "{e}");
+    let insp = cli_ok(dir, &["inspect", "--help"]);
+    assert!(insp.contains("1..=100"), "{insp}");
+}

@@ -403,9 +403,11 @@ fn bad_input_exits_2_with_a_clear_message() {
         &["export", &plan, "--format", "dst", "--out", "good.dst"],
     );
     let good = std::fs::read(d.join("good.dst")).unwrap();
-    // Truncated DST: inside a record, and before the header ends.
+    // Truncated DST inside a record: the whole records are described and
+    // the cut is said (before the header ends: refused, below).
     std::fs::write(d.join("cut.dst"), &good[..good.len() - 4]).unwrap();
-    cli_err(d, &["inspect", "cut.dst"], "truncated");
+    let cut = cli_ok(d, &["inspect", "cut.dst"]);
+    assert!(cut.contains("2 byte(s) of a cut record"), "{cut}");
     // Whole records without the END record: described, and said.
     let design = anistitch::export::dst::read(&good).unwrap();
     let no_end = &good[..good.len() - design.trailing_bytes - 3];
@@ -441,13 +443,18 @@ fn bad_input_exits_2_with_a_clear_message() {
         &["inspect", "short.dst"],
         "shorter than the 512-byte header",
     );
-    // A header of garbage.
     let mut garbage = good.clone();
     for (i, b) in garbage[..64].iter_mut().enumerate() {
         *b = (i as u8).wrapping_mul(37) | 0x80;
     }
+    // A header of garbage: the records are still read, the fault said.
     std::fs::write(d.join("garbage.dst"), &garbage).unwrap();
-    cli_err(d, &["inspect", "garbage.dst"], "DST header at byte 0");
+    let g = cli_ok(d, &["inspect", "garbage.dst"]);
+    assert!(
+        g.contains("warning:        unreadable header field, ignored: DST header at byte 0"),
+        "{g}"
+    );
+    assert_eq!(line(&g, "needle path:"), line(&whole, "needle path:"));
     // A file that is not there.
     cli_err(d, &["inspect", "nope.dst"], "FILE");
     // plan.json of another version, with NaN, not JSON at all.
@@ -598,4 +605,124 @@ fn a_reader_that_hangs_up_does_not_make_inspect_panic() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_ne!(out.status.code(), Some(101), "{stderr}");
+}
+
+/// A 512-byte DST header of `fields` (`XX:value\r` each), its 0x1A end
+/// and space padding (notes §1.2).
+fn dst_header(fields: &[&[u8]]) -> Vec<u8> {
+    let mut h = fields.concat();
+    h.push(0x1A);
+    h.resize(512, b' ');
+    h
+}
+
+/// Two stitches of +1 mm in x (`05 00 03`: x+9, x+1; notes §1.4) and END.
+const TWO_STITCHES: [u8; 9] = [0x05, 0x00, 0x03, 0x05, 0x00, 0x03, 0x00, 0x00, 0xF3];
+
+#[test]
+fn inspect_prints_the_header_text_escaped() {
+    let dir = scratch();
+    let d = dir.path();
+    let mut f = dst_header(&[b"LA:\x1b]0;pwned\x07\x1b[2J\xc2\x9bz\r", b"ST:      3\r"]);
+    f.extend(TWO_STITCHES);
+    std::fs::write(d.join("evil.dst"), &f).unwrap();
+    let out = cli_ok(d, &["inspect", "evil.dst"]);
+    // No control character reaches the terminal; the label is shown with
+    // its escapes.
+    assert!(!out.chars().any(|c| c.is_control() && c != '\n'), "{out:?}");
+    assert!(
+        out.contains(r"label:          \x1b]0;pwned\x07\x1b[2J\u{9b}z"),
+        "{out}"
+    );
+    // JSON: the same label, escaped as JSON escapes it, read back whole.
+    let json = cli_ok(d, &["inspect", "evil.dst", "--json"]);
+    assert!(
+        !json.chars().any(|c| c.is_control() && c != '\n'),
+        "{json:?}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["header"]["label"], "\u{1b}]0;pwned\u{7}\u{1b}[2J\u{9b}z");
+}
+
+#[test]
+fn inspect_reads_the_records_whatever_the_header_says() {
+    let dir = scratch();
+    let d = dir.path();
+    let with_body = |h: Vec<u8>| {
+        let mut f = h;
+        f.extend(TWO_STITCHES);
+        f
+    };
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "co.dst",
+            with_body(dst_header(&[b"LA:x\r", b"CO:abc\r"])),
+            "field CO is not a number",
+        ),
+        (
+            "st.dst",
+            with_body(dst_header(&[b"LA:x\r", b"ST:99999999999999999999999\r"])),
+            "field ST is too large",
+        ),
+        (
+            "lower.dst",
+            with_body(dst_header(&[b"la:x\r"])),
+            "must start with `LA:`",
+        ),
+        (
+            "order.dst",
+            with_body(dst_header(&[b"ST:      3\r", b"LA:x\r"])),
+            "must start with `LA:`",
+        ),
+        ("ff.dst", with_body(vec![0xFF; 512]), "expected a field"),
+    ];
+    for (name, bytes, fault) in &cases {
+        std::fs::write(d.join(name), bytes).unwrap();
+        let out = cli_ok(d, &["inspect", name]);
+        assert!(
+            out.contains("needle path:    2 stitches, 0 jumps"),
+            "{name}: {out}"
+        );
+        assert!(
+            out.contains("size:           1.0 x 0.0 mm"),
+            "{name}: {out}"
+        );
+        let warning = out
+            .lines()
+            .find(|l| l.starts_with("warning:"))
+            .unwrap_or_else(|| panic!("{name}: no warning in {out}"));
+        assert!(warning.contains(fault), "{name}: {warning}");
+        let v: serde_json::Value =
+            serde_json::from_str(&cli_ok(d, &["inspect", name, "--json"])).unwrap();
+        assert_eq!(v["records"], 3, "{name}");
+        assert_eq!(v["has_end"], true, "{name}");
+        let problems = v["header_problems"].as_array().unwrap();
+        assert_eq!(problems.len(), 1, "{name}: {problems:?}");
+        assert!(problems[0].as_str().unwrap().contains(fault), "{name}");
+    }
+    // Cut inside the second record: the first is read, the cut reported.
+    let mut cut = dst_header(&[b"LA:x\r"]);
+    cut.extend(&TWO_STITCHES[..5]);
+    std::fs::write(d.join("cut.dst"), &cut).unwrap();
+    let out = cli_ok(d, &["inspect", "cut.dst"]);
+    assert!(out.contains("needle path:    1 stitches"), "{out}");
+    assert!(out.contains("cut inside record 2"), "{out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&cli_ok(d, &["inspect", "cut.dst", "--json"])).unwrap();
+    assert_eq!(
+        (v["records"].as_u64(), v["truncated_bytes"].as_u64()),
+        (Some(1), Some(2))
+    );
+    assert_eq!(v["has_end"], false);
+    // A header and no record: nothing to sew, said; shorter is refused.
+    std::fs::write(d.join("bare.dst"), dst_header(&[b"LA:x\r"])).unwrap();
+    let out = cli_ok(d, &["inspect", "bare.dst"]);
+    assert!(out.contains("needle path:    0 stitches"), "{out}");
+    assert!(out.contains("no END record"), "{out}");
+    std::fs::write(d.join("short.dst"), &dst_header(&[b"LA:x\r"])[..511]).unwrap();
+    cli_err(
+        d,
+        &["inspect", "short.dst"],
+        "shorter than the 512-byte header",
+    );
 }

@@ -392,12 +392,26 @@ async fn idempotency_key_is_one_key_of_at_most_255_characters() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn list_query_problems_name_the_parameter() {
     let app = spawn_app(|c| c.jobs = fast_config()).await;
-    for (query, status, field) in [
-        ("limit=abc", 422, "limit"),
-        ("limit=-1", 422, "limit"),
-        ("limit=0", 422, "limit"),
-        ("bogus=1", 400, "bogus"),
-        ("status=failed&status=canceled", 400, "status"),
+    // A value outside a range or a set carries it as its limit.
+    let page = Some("1..=100");
+    for (query, status, field, limit) in [
+        ("limit=abc", 422, "limit", page),
+        ("limit=-1", 422, "limit", page),
+        ("limit=0", 422, "limit", page),
+        ("bogus=1", 400, "bogus", None),
+        ("status=failed&status=canceled", 400, "status", None),
+        (
+            "status=bogus",
+            422,
+            "status",
+            Some("one of enqueued, processing, succeeded, failed, canceled"),
+        ),
+        (
+            "after=zzz",
+            422,
+            "after",
+            Some("a job id (the `next` of the previous page)"),
+        ),
     ] {
         let r = app
             .client
@@ -407,32 +421,9 @@ async fn list_query_problems_name_the_parameter() {
             .unwrap();
         let p = problem(r, status).await;
         assert_eq!(p["field"], field, "{query}: {p:#}");
-        if status == 422 {
-            assert_eq!(p["limit"], "1..=100", "{query}: {p:#}");
+        if let Some(limit) = limit {
+            assert_eq!(p["limit"], limit, "{query}: {p:#}");
         }
-    }
-    // A value outside a set carries the set as its limit.
-    for (query, field, limit) in [
-        (
-            "status=bogus",
-            "status",
-            "one of enqueued, processing, succeeded, failed, canceled",
-        ),
-        (
-            "after=zzz",
-            "after",
-            "a job id (the `next` of the previous page)",
-        ),
-    ] {
-        let r = app
-            .client
-            .get(app.url(&format!("/v1/jobs?{query}")))
-            .send()
-            .await
-            .unwrap();
-        let p = problem(r, 422).await;
-        assert_eq!(p["field"], field, "{query}: {p:#}");
-        assert_eq!(p["limit"], limit, "{query}: {p:#}");
     }
     let ok = app
         .client
