@@ -56,6 +56,10 @@ impl std::fmt::Display for FieldError {
     }
 }
 
+/// The rule a JSON number past f64 (`1e400`) broke, as a problem's
+/// `limit`: one wording for plans and jobs.
+pub const FINITE_DOUBLE: &str = "a finite IEEE-754 double";
+
 /// `prefix.path`, or whichever of the two is not empty.
 pub fn join(prefix: &str, path: &str) -> String {
     match (prefix.is_empty(), path.is_empty() || path == ".") {

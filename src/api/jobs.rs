@@ -439,7 +439,9 @@ fn parse_body(bytes: &[u8], part: &str) -> Result<serde_json::Value, JobsApiErro
             let prefix = if part == "body" { "" } else { part };
             let field = crate::fields::join(prefix, &path);
             let message = format!("{field}: {e}; numbers must be finite IEEE-754 doubles");
-            return Err(JobError::out_of_limit(field, "a finite IEEE-754 double", message).into());
+            return Err(
+                JobError::out_of_limit(field, crate::fields::FINITE_DOUBLE, message).into(),
+            );
         }
         Err(e) => return Err(malformed(e).into()),
     };

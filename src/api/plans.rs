@@ -432,7 +432,7 @@ fn field_error(e: crate::fields::FieldError, prefix: &str) -> ApiError {
             },
             shown,
             if out_of_range {
-                Some("a finite IEEE-754 double".to_string())
+                Some(crate::fields::FINITE_DOUBLE.to_string())
             } else {
                 crate::fields::expected_in(&msg)
             },

@@ -9,7 +9,6 @@ fn plan_json(dir: &Path, name: &str, body: &serde_json::Value) -> String {
     name.to_string()
 }
 
-/// `anistitch plan` of 50 points on d.png into `out`, then `extra`.
 /// `sample` of 50 points from d.png into `out`, then `extra`.
 fn sample50<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec![
@@ -25,6 +24,7 @@ fn sample50<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     v
 }
 
+/// `anistitch plan` of 50 points on d.png into `out`, then `extra`.
 fn plan50<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec![
         "plan",
