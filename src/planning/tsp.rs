@@ -268,6 +268,41 @@ struct Local<'a> {
     jump_len: f64,
     /// What a jump costs ([`jump_price`]).
     jump_cost: f64,
+    /// Node costs already computed (thesis cost only).
+    memo: NodeMemo,
+}
+
+/// Node costs by their three points, (l, x, r) → [`Local::node`]: a
+/// direct-mapped table whose slots hold the whole key, so a hit is exact,
+/// and never stale (a node's cost depends on nothing but its three points
+/// and the fixed cost model).
+///
+/// Why: under the thesis cost every node costs four or five `exp`s, and
+/// the local search has no metric bound to stop its neighbour loops early,
+/// so it evaluated the same nodes over and over: the tour's current nodes
+/// in every move's delta, and an Or-opt's p and nx for every insertion
+/// point it tries (1 000 points on the flat map: ≈ 37 s, 90 % in `node`
+/// and `exp`).
+struct NodeMemo {
+    slots: Vec<std::cell::Cell<(u32, u32, u32, f64)>>,
+}
+
+/// log₂ of the memo's slots: 8 192 × 24 bytes stays in a core's L2 cache.
+const MEMO_BITS: u32 = 13;
+
+impl NodeMemo {
+    fn new() -> NodeMemo {
+        NodeMemo {
+            slots: vec![std::cell::Cell::new((u32::MAX, u32::MAX, u32::MAX, 0.0)); 1 << MEMO_BITS],
+        }
+    }
+
+    fn slot(&self, l: u32, x: u32, r: u32) -> &std::cell::Cell<(u32, u32, u32, f64)> {
+        let h = u64::from(l).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ u64::from(x).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+            ^ u64::from(r).wrapping_mul(0x1656_67B1_9E37_79F9);
+        &self.slots[(h >> (64 - MEMO_BITS)) as usize]
+    }
 }
 
 /// The price of a jump: `JUMP_COST` times the largest magnitude a stitch
@@ -308,6 +343,21 @@ impl Local<'_> {
         (d > self.jump_len).then_some(self.jump_cost * (1.0 + JUMP_COST_PER_MM * d))
     }
     fn node(&self, l: usize, x: usize, r: usize) -> f64 {
+        if self.cost.kind == CostKind::Length {
+            return self.node_uncached(l, x, r);
+        }
+        // Point indices fit u32 (the planner's point limit is far below).
+        let key = (l as u32, x as u32, r as u32);
+        let slot = self.memo.slot(key.0, key.1, key.2);
+        let (a, b, c, v) = slot.get();
+        if (a, b, c) == key {
+            return v;
+        }
+        let v = self.node_uncached(l, x, r);
+        slot.set((key.0, key.1, key.2, v));
+        v
+    }
+    fn node_uncached(&self, l: usize, x: usize, r: usize) -> f64 {
         let pen = 0.5 * (self.penalty(l, x) + self.penalty(x, r));
         let c = match (self.jump(l, x), self.jump(x, r)) {
             (None, None) => self.cost.node(self.pts, l, x, r),
@@ -732,6 +782,7 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
         boundaries: inp.boundaries,
         jump_len: inp.sew_within,
         jump_cost: jump_price(&lcost, inp.sew_within),
+        memo: NodeMemo::new(),
     };
     let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     let metric = inp.cost.kind == CostKind::Length;
@@ -838,6 +889,7 @@ mod tests {
                 boundaries: &Boundaries::default(),
                 jump_len: 5.0,
                 jump_cost: jump_price(&cm, 5.0),
+                memo: NodeMemo::new(),
             };
             let order: Vec<usize> = (0..n).collect();
             let mut tour = Tour::new(&order, n);
@@ -1065,6 +1117,36 @@ mod tests {
     }
 
     #[test]
+    fn memoised_node_costs_are_the_computed_ones() {
+        // Far more triples than the memo has slots, each asked several
+        // times in a scrambled order, so slots are shared and overwritten:
+        // every answer must be bit-for-bit the cost computed afresh.
+        let n = 300;
+        let pts = random(n, 7, 40.0);
+        let none = Boundaries::default();
+        let cm = model(CostKind::Thesis, n, 0.4);
+        let lc = Local {
+            pts: &pts,
+            cost: &cm,
+            boundaries: &none,
+            jump_len: 12.1,
+            jump_cost: jump_price(&cm, 12.1),
+            memo: NodeMemo::new(),
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let triples: Vec<[usize; 3]> = (0..4 << MEMO_BITS)
+            .map(|_| std::array::from_fn(|_| rng.random_range(0..n)))
+            .collect();
+        for round in 0..3 {
+            for t in triples.iter().skip(round * 7) {
+                let got = lc.node(t[0], t[1], t[2]);
+                let fresh = lc.node_uncached(t[0], t[1], t[2]);
+                assert_eq!(got.to_bits(), fresh.to_bits(), "{t:?}");
+            }
+        }
+    }
+
+    #[test]
     fn local_search_and_kicks_never_raise_the_cost() {
         let n = 500;
         let pts = random(n, 21, 40.0);
@@ -1079,6 +1161,7 @@ mod tests {
                 boundaries: &none,
                 jump_len: 12.1,
                 jump_cost: jump_price(&cm, 12.1),
+                memo: NodeMemo::new(),
             };
             // A random start, far from any local optimum.
             let mut order: Vec<usize> = (0..n).collect();
