@@ -121,15 +121,22 @@ pub struct Relaxed {
     pub converged: bool,
 }
 
-fn tess(grid: &Grid, z: &[[f64; 2]]) -> Result<(Vec<Moments>, f64), SampleError> {
-    let ms = cell_moments(grid, z).map_err(|TessellationError(e)| SampleError::Geometry(e))?;
+fn tess(
+    grid: &Grid,
+    z: &[[f64; 2]],
+    cancel: &AtomicBool,
+) -> Result<(Vec<Moments>, f64), SampleError> {
+    let ms = cell_moments(grid, z, cancel).map_err(|e| match e {
+        TessellationError::Geometry(e) => SampleError::Geometry(e),
+        TessellationError::Cancelled => SampleError::Cancelled,
+    })?;
     let e = ms.iter().zip(z).map(|(m, p)| m.energy_at(*p)).sum();
     Ok((ms, e))
 }
 
 /// Energy E = Σ ∫_{Vᵢ} ρ |x − zᵢ|² of `points` with cells clipped to the grid.
-pub fn energy(grid: &Grid, points: &[[f64; 2]]) -> Result<f64, SampleError> {
-    tess(grid, points).map(|(_, e)| e)
+pub fn energy(grid: &Grid, points: &[[f64; 2]], cancel: &AtomicBool) -> Result<f64, SampleError> {
+    tess(grid, points, cancel).map(|(_, e)| e)
 }
 
 fn inside(grid: &Grid, p: [f64; 2]) -> bool {
@@ -174,7 +181,7 @@ pub fn lloyd(
 ) -> Result<Relaxed, SampleError> {
     let spacing = (grid.width_mm * grid.height_mm / z.len().max(1) as f64).sqrt();
     let shift_tol = params.shift_tolerance * spacing;
-    let (mut ms, mut e) = tess(grid, &z)?;
+    let (mut ms, mut e) = tess(grid, &z, cancel)?;
     let mut history = vec![e];
     let mut iterations = 0;
     let mut converged = false;
@@ -189,7 +196,7 @@ pub fn lloyd(
             omega = 1.0;
         }
         let mut z_new = step(grid, &z, &ms, omega);
-        let (mut ms_new, mut e_new) = tess(grid, &z_new)?;
+        let (mut ms_new, mut e_new) = tess(grid, &z_new, cancel)?;
         iterations += 1;
         if e_new > e && omega != 1.0 {
             // Over-relaxation overshot: take the plain Lloyd step instead
@@ -199,7 +206,7 @@ pub fn lloyd(
                 omega = 1.0;
             }
             z_new = step(grid, &z, &ms, 1.0);
-            (ms_new, e_new) = tess(grid, &z_new)?;
+            (ms_new, e_new) = tess(grid, &z_new, cancel)?;
             iterations += 1;
         }
         let shift = max_shift(&z, &z_new);
@@ -293,7 +300,7 @@ pub fn capacity_constrained(
         if cancel.load(Ordering::Relaxed) {
             return Err(SampleError::Cancelled);
         }
-        let (ms, e) = tess(grid, &z)?;
+        let (ms, e) = tess(grid, &z, cancel)?;
         iterations += 1;
         let (lo, hi) = (
             capacity * (1.0 - hysteresis / 2.0),
@@ -347,7 +354,7 @@ pub fn capacity_constrained(
         let info = match carried.take() {
             Some(info) => info,
             None => {
-                let (ms, _) = tess(grid, &z)?;
+                let (ms, _) = tess(grid, &z, cancel)?;
                 iterations += 1;
                 ms.into_iter().map(|m| (m.m, Some(m))).collect()
             }

@@ -364,7 +364,7 @@ pub fn sample(
     }
     keep_strictly_inside(&grid, &mut out.points);
     if out.energy.is_none() {
-        out.energy = Some(cvt::energy(&grid, &out.points)?);
+        out.energy = Some(cvt::energy(&grid, &out.points, cancel)?);
     }
     let norm = 2.0 * grid.sqrt_mass().powi(2);
     out.normalized_energy = out
@@ -393,7 +393,7 @@ fn keep_strictly_inside(grid: &Grid, pts: &mut [[f64; 2]]) {
 /// the fabric, exact for the piecewise-constant pixel density).
 pub fn energy(density: &DensityMap, points: &[[f64; 2]]) -> Result<f64, SampleError> {
     let grid = Grid::new(density, 1);
-    cvt::energy(&grid, points)
+    cvt::energy(&grid, points, &AtomicBool::new(false))
 }
 
 /// Fit γ in "points per area ∝ ρ^γ": the fabric is cut into B × B blocks

@@ -30,6 +30,7 @@
 use super::grid::Grid;
 use rayon::prelude::*;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// ρ-moments of one clipped cell, in mm units.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -111,10 +112,16 @@ impl HasPosition for Site {
 
 const GHOST: u32 = u32::MAX;
 
-/// Why the tessellation could not be built (only for non-finite sites).
+/// Why the tessellation was not built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("triangulation failed: {0}")]
-pub struct TessellationError(pub String);
+pub enum TessellationError {
+    /// Non-finite sites (the only geometry it cannot handle).
+    #[error("triangulation failed: {0}")]
+    Geometry(String),
+    /// The caller's cancellation flag was raised while cells were built.
+    #[error("cancelled")]
+    Cancelled,
+}
 
 type Tri = DelaunayTriangulation<Site>;
 
@@ -142,8 +149,8 @@ fn triangulate(
             idx: GHOST,
         });
     }
-    let tri: DelaunayTriangulation<Site> =
-        DelaunayTriangulation::bulk_load(verts).map_err(|e| TessellationError(format!("{e:?}")))?;
+    let tri: DelaunayTriangulation<Site> = DelaunayTriangulation::bulk_load(verts)
+        .map_err(|e| TessellationError::Geometry(format!("{e:?}")))?;
 
     let mut centres = vec![[0.0f64; 2]; tri.num_all_faces()];
     for f in tri.inner_faces() {
@@ -156,12 +163,22 @@ fn triangulate(
 
 /// Moments of every site's clipped Voronoi cell. A site that coincides with
 /// an earlier one gets an empty cell (zero moments).
-pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, TessellationError> {
+///
+/// `cancel` is read before every cell: one tessellation is usually
+/// milliseconds, but sites crowded into a few buckets (100 000 points on a
+/// map whose only ink is one pixel) make each cell gather every site, and
+/// the tessellation ran for minutes past a plan's deadline, holding its
+/// CPU slot.
+pub fn cell_moments(
+    grid: &Grid,
+    sites: &[[f64; 2]],
+    cancel: &AtomicBool,
+) -> Result<Vec<Moments>, TessellationError> {
     if let Some(k) = sites
         .iter()
         .position(|p| !(p[0].is_finite() && p[1].is_finite()))
     {
-        return Err(TessellationError(format!(
+        return Err(TessellationError::Geometry(format!(
             "site {k} is not finite: {:?}",
             sites[k]
         )));
@@ -180,6 +197,9 @@ pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, Tes
         .map_init(CellScratch::default, |scratch, (chunk, out)| {
             let mut owed = Vec::new();
             for (k, (m, alive)) in out.iter_mut().enumerate() {
+                if cancel.load(Ordering::Relaxed) {
+                    break;
+                }
                 let s = chunk * CHUNK + k;
                 if buckets.cell(s, wmm, hmm, scratch) {
                     *m = integrate_cell(grid, s as u32, &scratch.poly, &mut owed);
@@ -189,6 +209,9 @@ pub fn cell_moments(grid: &Grid, sites: &[[f64; 2]]) -> Result<Vec<Moments>, Tes
             owed
         })
         .collect();
+    if cancel.load(Ordering::Relaxed) {
+        return Err(TessellationError::Cancelled);
+    }
     for (t, e) in owed.iter().flatten() {
         // An empty cell (a repeated site) owns nothing: rounding may leave
         // a sliver edge toward it in a neighbour, which that neighbour has
@@ -844,6 +867,21 @@ mod tests {
     }
 
     #[test]
+    fn a_raised_cancel_flag_stops_the_tessellation() {
+        let g = patterned_grid(37, 23, 70.0, 40.0, 53, 97);
+        let sites = spread(399, 0.0, 0.0, 70.0, 40.0);
+        assert_eq!(
+            cell_moments(&g, &sites, &AtomicBool::new(true)).unwrap_err(),
+            TessellationError::Cancelled
+        );
+        // And through the sampler's energy, as a plan's deadline raises it.
+        assert!(matches!(
+            super::super::cvt::energy(&g, &sites, &AtomicBool::new(true)),
+            Err(crate::sampling::SampleError::Cancelled)
+        ));
+    }
+
+    #[test]
     fn half_plane_cells_equal_delaunay_cells() {
         let g = patterned_grid(37, 23, 70.0, 40.0, 53, 97);
         // Spread evenly; crowded in one corner (the bucket search must walk
@@ -859,7 +897,7 @@ mod tests {
             ("strip", spread(40, 0.2, 20.0, 69.5, 0.01)),
         ];
         for (what, sites) in &layouts {
-            let fast = cell_moments(&g, sites).unwrap();
+            let fast = cell_moments(&g, sites, &AtomicBool::new(false)).unwrap();
             let slow = cell_moments_by_polygon(&g, sites).unwrap();
             assert_same_moments(&fast, &slow, what);
             let total: f64 = fast.iter().map(|m| m.m).sum();
@@ -872,13 +910,13 @@ mod tests {
         let g = Grid::from_values(4, 4, 10.0, 10.0, vec![0.7; 16]);
         let a = [2.0, 3.0];
         let b = [7.0, 6.5];
-        let once = cell_moments(&g, &[a, b]).unwrap();
-        let twice = cell_moments(&g, &[a, b, a]).unwrap();
+        let once = cell_moments(&g, &[a, b], &AtomicBool::new(false)).unwrap();
+        let twice = cell_moments(&g, &[a, b, a], &AtomicBool::new(false)).unwrap();
         assert_same_moments(&twice[..2], &once, "repeated");
         assert_eq!(twice[2], Moments::default());
         assert!(close(once[0].m + once[1].m, g.total_mass(), 1e-12));
-        assert!(cell_moments(&g, &[a, [f64::NAN, 1.0]]).is_err());
-        assert!(cell_moments(&g, &[[f64::INFINITY, 1.0], b]).is_err());
+        assert!(cell_moments(&g, &[a, [f64::NAN, 1.0]], &AtomicBool::new(false)).is_err());
+        assert!(cell_moments(&g, &[[f64::INFINITY, 1.0], b], &AtomicBool::new(false)).is_err());
     }
 
     #[test]
@@ -888,7 +926,7 @@ mod tests {
         let g = patterned_grid(40, 30, 80.0, 50.0, 37, 101);
         // k = 1..=299: the sequence's k = 0 would sit on the corner.
         let sites = spread(299, 0.0, 0.0, 80.0, 50.0);
-        let ms = cell_moments(&g, &sites).unwrap();
+        let ms = cell_moments(&g, &sites, &AtomicBool::new(false)).unwrap();
         let total: f64 = ms.iter().map(|m| m.m).sum();
         assert!(
             close(total, g.total_mass(), 1e-9),
