@@ -123,8 +123,8 @@ struct Emitter {
     lock_len: f64,
     events: Vec<NeedleEvent>,
     cur: [f64; 2],
-    /// Direction of the last sewn stitch (for the tie-off).
-    last_dir: Option<[f64; 2]>,
+    /// Direction and length of the last sewn stitch (for the tie-off).
+    last_dir: Option<([f64; 2], f64)>,
     tie_in_due: bool,
     /// A penetration since the thread was last cut (or since the start):
     /// only then is there a thread to trim.
@@ -180,11 +180,18 @@ impl Emitter {
         }
     }
 
-    /// Back-and-forth of `lock_len` along unit u from the current point
-    /// (when the way back is refused, the needle stays at the far end).
-    fn lock(&mut self, u: [f64; 2]) {
+    /// Back-and-forth along unit u from the current point on the stitch it
+    /// lies on, `room` long: `lock_len`, but on a stitch shorter than two
+    /// locks half the stitch (never under the shortest stitch), so that it
+    /// stays between the stitch's two planned points. A full lock overshot
+    /// a short stitch's far end, and at a fabric edge that put a
+    /// penetration outside the fabric (1 × 17 mm fabric, 0.1 mm shortest
+    /// stitch: a 0.64 mm lock past the edge). When the way back is refused,
+    /// the needle stays at the far end.
+    fn lock(&mut self, u: [f64; 2], room: f64) {
         let p = self.cur;
-        let q = [p[0] + self.lock_len * u[0], p[1] + self.lock_len * u[1]];
+        let len = self.lock_len.min(0.5 * room).max(self.min_len).min(room);
+        let q = [p[0] + len * u[0], p[1] + len * u[1]];
         if self.penetrate(q) {
             self.penetrate(p);
         }
@@ -205,7 +212,7 @@ impl Emitter {
         for k in 1..=parts {
             if self.tie_in_due {
                 self.tie_in_due = false;
-                self.lock(u);
+                self.lock(u, d / parts as f64);
             }
             let t = k as f64 / parts as f64;
             // The last piece lands exactly on the point (from + (q − from)
@@ -239,14 +246,14 @@ impl Emitter {
                 continue;
             }
             if self.penetrate(p) {
-                self.last_dir = Some(u);
+                self.last_dir = Some((u, d));
             }
         }
     }
 
     fn tie_off(&mut self) {
-        if let Some(u) = self.last_dir.take() {
-            self.lock([-u[0], -u[1]]);
+        if let Some((u, len)) = self.last_dir.take() {
+            self.lock([-u[0], -u[1]], len);
         }
     }
 
@@ -375,6 +382,40 @@ mod tests {
             to,
             kind: EdgeKind::Stitch,
         }
+    }
+
+    #[test]
+    fn lock_stitches_stay_on_stitches_shorter_than_a_lock() {
+        // A 1 mm wide fabric, a shortest stitch of 0.1 mm: the stitches
+        // (0.45 and 0.54 mm) are shorter than a lock (0.5 mm + rounding),
+        // so locks of full length would reach x ≈ 1.14 at the tie-in and
+        // x ≈ 1.03 at the tie-off, off the fabric; both must stay on the
+        // stitches between the planned points.
+        let pts = vec![[0.5, 5.0], [0.95, 5.0], [0.5, 5.3]];
+        let order = vec![0, 1, 2];
+        let edges = vec![e(0, 1), e(1, 2)];
+        let lim = MachineLimits {
+            min_stitch_mm: 0.1,
+            ..Default::default()
+        };
+        let (ev, rep) = walk_path(&pts, &order, &edges, &lim);
+        let stitches: Vec<[f64; 2]> = ev
+            .iter()
+            .filter(|e| e.kind == NeedleKind::Stitch)
+            .map(|e| [e.x, e.y])
+            .collect();
+        assert!(stitches.len() >= 2 + 4, "{ev:?}");
+        for p in &stitches {
+            assert!(
+                (0.5 - 1e-12..=0.95 + 1e-12).contains(&p[0])
+                    && (5.0 - 1e-12..=5.3 + 1e-12).contains(&p[1]),
+                "a penetration off the planned stitches: {p:?} in {ev:?}"
+            );
+        }
+        // Locks still back-and-forth: the first stitch after the jump goes
+        // toward point 1 and comes back to point 0.
+        assert!(stitches[0][0] > 0.5 && stitches[1] == pts[0], "{ev:?}");
+        assert_eq!(rep.dropped_short, 0);
     }
 
     #[test]
