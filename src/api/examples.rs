@@ -38,11 +38,12 @@ pub struct ExampleList {
 /// Default side of a rendered example, px.
 pub const DEFAULT_SIZE: u32 = 256;
 
-/// Query of `GET /v1/examples/{name}.png`.
-#[derive(Debug, Deserialize, IntoParams)]
+/// Query of `GET /v1/examples/{name}.png`, for the spec: the handler reads
+/// it by hand (`size_from_pairs`), refusing a misspelt `size` rather than
+/// serving the default size.
+#[derive(Debug, IntoParams)]
 #[into_params(parameter_in = Query)]
-// A misspelt `size` is refused, not served at the default size.
-#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
 pub struct SizeQuery {
     /// Side of the square PNG in pixels (default 256, or the server's PNG
     /// side limit when smaller; at most that limit, `--max-image-px`,
@@ -91,6 +92,41 @@ pub fn max_size(state: &AppState) -> u32 {
 /// (a server limited to 100 px must not refuse its own default).
 pub fn default_size(state: &AppState) -> u32 {
     DEFAULT_SIZE.min(max_size(state))
+}
+
+/// `size` read from the query's pairs by hand, so that an unknown,
+/// repeated or ill-typed parameter is named with its limit (serde's query
+/// rejection says "invalid digit found in string" for `size=-1`, and names
+/// only `query` for a repeated `size`). The range itself is checked by
+/// [`render`].
+fn size_from_pairs(pairs: Vec<(String, String)>, max: u32) -> Result<Option<u32>, ApiError> {
+    let mut size = None;
+    for (name, value) in pairs {
+        if name != "size" {
+            return Err(ApiError::bad_request(
+                "bad_query_parameter",
+                Some(&name),
+                format!("unknown query parameter `{name}`; expected size"),
+            ));
+        }
+        if size.is_some() {
+            return Err(ApiError::bad_request(
+                "bad_query_parameter",
+                Some("size"),
+                "query parameter `size` given more than once",
+            ));
+        }
+        let shown: String = value.chars().take(64).collect();
+        size = Some(value.parse::<u32>().map_err(|_| {
+            ApiError::invalid(
+                "size_out_of_range",
+                "size",
+                Some(format!("1..={max} px")),
+                format!("size: `{shown}` is not an integer in 1..={max}"),
+            )
+        })?);
+    }
+    Ok(size)
 }
 
 /// Render example `name` at `size` px on the CPU pool.
@@ -178,13 +214,13 @@ pub fn cpu_error(state: &AppState, e: CpuError) -> ApiError {
 pub async fn png(
     State(state): State<AppState>,
     ApiPath(file): ApiPath<String>,
-    ApiQuery(q): ApiQuery<SizeQuery>,
+    ApiQuery(pairs): ApiQuery<Vec<(String, String)>>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     let name = file
         .strip_suffix(".png")
         .ok_or_else(|| ApiError::not_found(format!("`{file}` (example URLs end in .png)")))?;
-    let size = q.size.unwrap_or_else(|| default_size(&state));
+    let size = size_from_pairs(pairs, max_size(&state))?.unwrap_or_else(|| default_size(&state));
     // The generators are fixed per build, so the tag is known before
     // rendering and a revalidation costs no CPU.
     let etag = format!("\"ex-{name}-{size}-{}\"", env!("CARGO_PKG_VERSION"));

@@ -512,10 +512,15 @@ async fn read_multipart(
     let mut files = BTreeMap::new();
     while let Some(field) = mp.next_field().await.map_err(|e| read_error(e, None))? {
         let name = field.name().unwrap_or("").to_string();
+        let shown = if name.is_empty() {
+            "(unnamed part)"
+        } else {
+            &name
+        };
         let bytes = field
             .bytes()
             .await
-            .map_err(|e| read_error(e, Some(&name)))?;
+            .map_err(|e| read_error(e, Some(shown)))?;
         if name == "params" {
             if params.replace(parse_body(&bytes, "params")?).is_some() {
                 return Err(bad("part `params` sent twice".into(), Some("params")));
@@ -524,6 +529,13 @@ async fn read_multipart(
             if files.insert(name.clone(), bytes.to_vec()).is_some() {
                 return Err(bad(format!("part `{name}` sent twice"), Some(&name)));
             }
+        } else if name.is_empty() {
+            // Named as `POST /v1/plans` names it: an empty field told
+            // the client nothing.
+            return Err(bad(
+                "a part without a name; expected params, density, direction".into(),
+                Some(shown),
+            ));
         } else {
             return Err(bad(
                 format!("unknown part `{name}`; expected params, density, direction"),

@@ -97,14 +97,32 @@ async fn bad_example_requests_are_problems() {
         .await
         .unwrap();
     problem(r, 404).await;
+    // A size that is not a whole number in range says so, with the range.
+    for bad in ["abc", "-1", "1.5", "99999999999"] {
+        let r = app
+            .client
+            .get(app.url(&format!("/v1/examples/flat.png?size={bad}")))
+            .send()
+            .await
+            .unwrap();
+        let p = problem(r, 422).await;
+        assert_eq!(p["field"], "size", "{bad}: {p:#}");
+        assert_eq!(p["limit"], "1..=2048 px", "{bad}: {p:#}");
+        assert!(p["detail"].as_str().unwrap().contains(bad), "{p:#}");
+    }
+    // Given twice, it is named (not the whole `query`).
     let r = app
         .client
-        .get(app.url("/v1/examples/flat.png?size=abc"))
+        .get(app.url("/v1/examples/flat.png?size=8&size=9"))
         .send()
         .await
         .unwrap();
     let p = problem(r, 400).await;
     assert_eq!(p["field"], "size", "{p:#}");
+    assert!(
+        p["detail"].as_str().unwrap().contains("more than once"),
+        "{p:#}"
+    );
     // A misspelt parameter is refused, not served at the default size.
     let r = app
         .client

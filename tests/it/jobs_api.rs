@@ -487,6 +487,27 @@ async fn bad_submissions_are_problems_before_enqueueing() {
     )
     .await;
     assert_eq!(p["field"], "photo");
+    // A part without a name is called so, not an empty field.
+    let body = format!(
+        "--b\r\ncontent-disposition: form-data; name=\"params\"\r\n\r\n{}\r\n--b\r\ncontent-disposition: form-data\r\n\r\nxyz\r\n--b--\r\n",
+        count(2, 1)
+    );
+    let p = problem(
+        app.http
+            .post(app.url("/v1/jobs"))
+            .header("content-type", "multipart/form-data; boundary=b")
+            .body(body)
+            .send()
+            .await
+            .unwrap(),
+        400,
+    )
+    .await;
+    assert_eq!(p["field"], "(unnamed part)", "{p:#}");
+    assert!(
+        p["detail"].as_str().unwrap().contains("without a name"),
+        "{p:#}"
+    );
     let form = reqwest::multipart::Form::new()
         .part("density", reqwest::multipart::Part::bytes(vec![1, 2, 3]));
     let p = problem(
