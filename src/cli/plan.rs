@@ -10,7 +10,9 @@ use anistitch::MachineLimits;
 use anistitch::export::{ExportConfig, Format, export};
 use anistitch::maps::{DecodeLimits, DensityMap, DirectionMap, FabricSize};
 use anistitch::needle::{GRID_ROUNDING_MM, LimitError};
-use anistitch::pipeline::{self, CostKind, PlanError, PlanParams, Planner, SamplingMethod};
+use anistitch::pipeline::{
+    self, CostKind, PlanDocument, PlanError, PlanParams, Planner, SamplingMethod,
+};
 use anistitch::planning::PlanningError;
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -463,5 +465,33 @@ pub fn run(a: PlanArgs) -> CliResult {
             s.unsewn_points, s.points
         );
     }
+    if let Some(note) = bridge_note(&doc) {
+        println!("{note}");
+    }
     Ok(())
+}
+
+/// A note when most of a direction-guided plan's candidate edges are
+/// bridges: the radius graph then falls apart into pieces, the bridges
+/// joining them are chosen by distance alone, and the direction map has
+/// little say (300 points on a 100 mm fabric at the 5 mm default radius:
+/// 276 bridges, SCR 0.98 with a uniform direction map, as without one).
+fn bridge_note(doc: &PlanDocument) -> Option<String> {
+    let s = &doc.stats;
+    // Only the tree is built from the bridges; the tour ignores them.
+    if doc.params.planner != Planner::Tree
+        || s.aligned + s.unaligned == 0
+        || s.bridges * 2 <= s.candidate_edges + s.bridges
+    {
+        return None;
+    }
+    let area = doc.fabric_mm.width_mm * doc.fabric_mm.height_mm;
+    let spacing = (area / s.points.max(1) as f64).sqrt();
+    Some(format!(
+        "note: {} of the {} candidate stitches are bridges between parts of the --radius {} mm graph, chosen by length alone, so the direction map decides little; the points are about {:.1} mm apart, a --radius above that lets it decide",
+        s.bridges,
+        s.candidate_edges + s.bridges,
+        doc.params.radius_mm,
+        spacing
+    ))
 }

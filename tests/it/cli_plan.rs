@@ -733,6 +733,50 @@ fn plan_dst_writes_the_machine_file_in_the_same_run() {
 }
 
 #[test]
+fn a_plan_made_mostly_of_bridges_says_the_direction_decided_little() {
+    let d = scratch();
+    let dir = d.path();
+    maps(dir);
+    let run = |points: &str, radius: &str| {
+        cli_ok(
+            dir,
+            &[
+                "plan",
+                "--density",
+                "flat.png",
+                "--direction",
+                "hor.png",
+                "--points",
+                points,
+                "--planner",
+                "tree",
+                "--radius",
+                radius,
+                "--out",
+                "p.json",
+            ],
+        )
+    };
+    // 300 points on 100 × 100 mm are ≈ 5.8 mm apart: a 5 mm radius graph
+    // is mostly isolated points, joined by bridges.
+    let out = run("300", "5");
+    let v = json(dir, "p.json");
+    let (bridges, candidates) = (
+        v["stats"]["bridges"].as_u64().unwrap(),
+        v["stats"]["candidate_edges"].as_u64().unwrap(),
+    );
+    assert!(
+        bridges > candidates,
+        "{bridges} bridges, {candidates} candidate edges"
+    );
+    assert!(out.contains("note:") && out.contains("bridges"), "{out}");
+    assert!(out.contains("about 5.8 mm apart"), "{out}");
+    // A radius above the spacing: the graph holds, no note.
+    let out = run("300", "12");
+    assert!(!out.contains("bridges"), "{out}");
+}
+
+#[test]
 fn points_reached_only_by_jumps_are_counted_as_unsewn() {
     // Two sewable clusters and a point 40 mm from both: with a 5 mm
     // radius the tree reaches it only by jumps, and nothing holds it.
