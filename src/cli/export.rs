@@ -76,9 +76,30 @@ impl MachineArgs {
             hoop_height_mm,
             ..base
         };
-        limits
-            .validate()
-            .map_err(|e| CliError::new(limit_flag(e.field), e))?;
+        limits.validate().map_err(|e| {
+            // Named where the value came from: a flag given here, or the
+            // plan's own parameters (a flag never given was named before).
+            let given = |field: &str| match field {
+                "max_stitch_mm" => self.max_stitch_mm.is_some(),
+                "min_stitch_mm" => self.min_stitch_mm.is_some(),
+                "max_penetrations" => self.max_penetrations.is_some(),
+                _ => self.hoop.is_some(),
+            };
+            // The two stitch limits are checked against each other: a
+            // conflict is the given one's.
+            let other = match e.field {
+                "max_stitch_mm" => Some("min_stitch_mm"),
+                "min_stitch_mm" => Some("max_stitch_mm"),
+                _ => None,
+            };
+            if given(e.field) || plan.is_none() {
+                CliError::new(limit_flag(e.field), e)
+            } else if let Some(o) = other.filter(|o| given(o)) {
+                CliError::new(limit_flag(o), e)
+            } else {
+                CliError::new("PLAN", format!("params.limits.{e}"))
+            }
+        })?;
         let placement = match (self.centre.as_str(), fabric_mm) {
             ("fabric", Some((width_mm, height_mm))) => Placement::CentreFabric {
                 width_mm,

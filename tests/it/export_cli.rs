@@ -171,6 +171,37 @@ fn export_keeps_the_limits_the_plan_was_made_for_and_flags_override_them() {
     fine["params"] = serde_json::json!({"limits": {"min_stitch_mm": 0.1}});
     let p = plan_json(d, "fine.json", &fine);
     cli_ok(d, &["export", &p, "--out", "b.dst"]);
+    // A plan's own limit out of range is the plan's, not a flag never given.
+    let mut odd = small_plan();
+    odd["params"] = serde_json::json!({"limits": {"max_stitch_mm": 1000.0}});
+    let p = plan_json(d, "odd.json", &odd);
+    let e = cli_err(d, &["export", &p, "--out", "c.dst"], "PLAN");
+    assert!(e.contains("params.limits.max_stitch_mm: 1000"), "{e}");
+    assert!(!e.contains("--max-stitch-mm"), "{e}");
+    // A flag that conflicts with the plan's other stitch limit is the flag's.
+    let e = cli_err(
+        d,
+        &[
+            "export",
+            &p,
+            "--out",
+            "c.dst",
+            "--max-stitch-mm",
+            "3",
+            "--min-stitch-mm",
+            "4",
+        ],
+        "--min-stitch-mm",
+    );
+    assert!(e.contains("below max_stitch_mm"), "{e}");
+    let mut low = small_plan();
+    low["params"] = serde_json::json!({"limits": {"min_stitch_mm": 3.0}});
+    let p = plan_json(d, "low.json", &low);
+    cli_err(
+        d,
+        &["export", &p, "--out", "c.dst", "--max-stitch-mm", "2"],
+        "--max-stitch-mm",
+    );
     // And the served or planned bytes are what export writes of the plan:
     // `plan --dst` with non-default limits, then export of its plan.json.
     cli_ok(
