@@ -443,6 +443,13 @@ pub mod objective_values {
 
 /// Longest per-generation history kept for the stagnation criterion.
 const MAX_HISTORY: usize = 2000;
+/// How far (in box widths beyond a bound) a checkpoint's mean may lie:
+/// far beyond any drift of a run, near enough that folding it into the box
+/// keeps the phenotype to about 1e-10 of the box width.
+pub const MEAN_REACH: f64 = 1e6;
+/// Relative asymmetry of a checkpoint's C tolerated (a `tell` writes it
+/// exactly symmetric; a state set from outside may differ by round-off).
+const SYMMETRY_TOL: f64 = 1e-9;
 
 impl CmaState {
     /// A fresh optimizer for `config` (validated).
@@ -569,7 +576,10 @@ impl CmaState {
     }
 
     /// Check a state that came from outside (a checkpoint file) before use:
-    /// every vector must have the size its dimension implies.
+    /// every vector must have the size its dimension implies, the counters
+    /// must agree with the histories they count, and the distribution must
+    /// be one CMA-ES can have reached and can sample from (finite, a
+    /// symmetric positive definite C, a mean within reach of the bounds).
     pub fn validate(&self) -> Result<(), CmaError> {
         let n = self.params.dim;
         let bad = |reason: String| Err(CmaError::BadState { reason });
@@ -597,6 +607,166 @@ impl CmaState {
         }
         if self.mean.iter().chain(&self.cov).any(|v| !v.is_finite()) {
             return bad("mean or covariance is not finite".into());
+        }
+        // A restart goes back to x0 within these bounds.
+        if let Some((i, v)) = self
+            .config
+            .x0
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite())
+        {
+            return bad(format!("config.x0[{i}]: {v} is not finite"));
+        }
+        if let Some(b) = &self.config.bounds {
+            b.validate(n)?;
+        }
+        // Every tell counts one generation of the run and of all runs and
+        // appends one entry to the run's histories; a generation count
+        // beyond them (an edited 1e9) would stop the run at once as
+        // "maxiterations" without it having run.
+        if self.generation > self.total_generations {
+            return bad(format!(
+                "generation: {} is more than total_generations {} (the generations of all runs)",
+                self.generation, self.total_generations
+            ));
+        }
+        let kept = self.generation.min(MAX_HISTORY as u64) as usize;
+        for (field, len) in [
+            ("hist_best", self.hist_best.len()),
+            ("hist_median", self.hist_median.len()),
+        ] {
+            if len != kept {
+                return bad(format!(
+                    "generation: {} does not match {field}'s {len} entries (one per generation, at most {MAX_HISTORY})",
+                    self.generation
+                ));
+            }
+        }
+        self.validate_mean()?;
+        self.validate_covariance()?;
+        for (field, v) in [
+            ("ps", &self.ps),
+            ("pc", &self.pc),
+            ("eig_basis", &self.eig_basis),
+        ] {
+            if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return bad(format!("{field}[{i}]: {x} is not finite"));
+            }
+        }
+        // Sampling takes their square roots (before any refresh, when the
+        // decomposition is not due).
+        if let Some((i, d)) = self
+            .eig_values
+            .iter()
+            .enumerate()
+            .find(|(_, d)| !(d.is_finite() && **d > 0.0))
+        {
+            return bad(format!(
+                "eig_values[{i}]: {d} must be finite and > 0 (eigenvalues of a positive definite C)"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The mean is a genotype: the bound transformation folds one outside
+    /// the box back into it (it may drift out, as in pycma), but one more
+    /// than [`MEAN_REACH`] box widths out is not where a run goes, and
+    /// folding it loses the phenotype to round-off (1e300 makes every
+    /// candidate the mean: `noeffectcoord`). The best points are
+    /// phenotypes, inside the box.
+    fn validate_mean(&self) -> Result<(), CmaError> {
+        let Some(b) = &self.config.bounds else {
+            return Ok(());
+        };
+        let bad = |reason: String| Err(CmaError::BadState { reason });
+        for (i, &m) in self.mean.iter().enumerate() {
+            let (l, u) = (b.lower_bound(i), b.upper_bound(i));
+            if !(l.is_finite() && u.is_finite()) {
+                continue;
+            }
+            let reach = MEAN_REACH * (u - l);
+            let (lo, hi) = (l - reach, u + reach);
+            if !(lo..=hi).contains(&m) {
+                return bad(format!(
+                    "mean[{i}]: {m:?} is outside {lo:?}..={hi:?}, the bounds {l:?}..={u:?} widened by {MEAN_REACH:e} times their width"
+                ));
+            }
+        }
+        for (field, best) in [("best", &self.best), ("run_best", &self.run_best)] {
+            let Some(best) = best else { continue };
+            if best.x.len() != self.params.dim {
+                return bad(format!(
+                    "{field}.x: dimension {} is not params.dim {}",
+                    best.x.len(),
+                    self.params.dim
+                ));
+            }
+            for (i, &x) in best.x.iter().enumerate() {
+                let (l, u) = (b.lower_bound(i), b.upper_bound(i));
+                if !(x.is_finite() && x >= l && x <= u) {
+                    return bad(format!(
+                        "{field}.x[{i}]: {x:?} is outside the bounds {l:?}..={u:?}"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// C must be symmetric positive definite: sampling takes its square
+    /// root, and a zero or indefinite C samples the mean only (a run
+    /// resumed from an all-zero C stopped at once with `noeffectcoord`).
+    /// Tested by a Cholesky factorisation, which succeeds exactly for
+    /// those (to round-off; a run stops at `tolconditioncov` long before
+    /// round-off matters).
+    fn validate_covariance(&self) -> Result<(), CmaError> {
+        let n = self.params.dim;
+        let bad = |reason: String| Err(CmaError::BadState { reason });
+        let diag = |i: usize| {
+            if self.params.separable {
+                self.cov[i]
+            } else {
+                self.cov[i * n + i]
+            }
+        };
+        for i in 0..n {
+            let c = diag(i);
+            if c <= 0.0 {
+                return bad(format!(
+                    "cov: diagonal entry {i} is {c}, must be > 0 (C is positive definite)"
+                ));
+            }
+        }
+        if self.params.separable {
+            return Ok(());
+        }
+        let c = &self.cov;
+        for i in 0..n {
+            for j in 0..i {
+                let (a, b) = (c[i * n + j], c[j * n + i]);
+                if (a - b).abs() > SYMMETRY_TOL * (diag(i) * diag(j)).sqrt() {
+                    return bad(format!(
+                        "cov: entries ({i}, {j}) = {a} and ({j}, {i}) = {b} differ: C is symmetric (to {SYMMETRY_TOL} of √(C_ii·C_jj))"
+                    ));
+                }
+            }
+        }
+        // Lower triangle L with C = L·Lᵀ, row-major.
+        let mut l = vec![0.0; n * n];
+        for j in 0..n {
+            let d = c[j * n + j] - (0..j).map(|k| l[j * n + k] * l[j * n + k]).sum::<f64>();
+            if !(d > 0.0 && d.is_finite()) {
+                return bad(format!(
+                    "cov: not positive definite (Cholesky pivot {j} is {d}, must be > 0)"
+                ));
+            }
+            let djj = d.sqrt();
+            l[j * n + j] = djj;
+            for i in (j + 1)..n {
+                let s = c[i * n + j] - (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum::<f64>();
+                l[i * n + j] = s / djj;
+            }
         }
         Ok(())
     }
@@ -1215,6 +1385,115 @@ mod tests {
             a.tell(&xs, &f).unwrap();
         }
         assert_eq!(a, b);
+    }
+
+    /// A state of a bounded run after a few generations, as a checkpoint
+    /// holds it.
+    fn bounded_state(covariance: CovarianceModel) -> CmaState {
+        let cfg = CmaConfig {
+            bounds: Some(BoxBounds::uniform(4, -1.0, 1.0)),
+            covariance,
+            population: Some(6),
+            ..CmaConfig::new(vec![0.2; 4], 0.3)
+        };
+        let mut s = CmaState::new(&cfg).unwrap();
+        for _ in 0..5 {
+            let xs = s.ask();
+            let f: Vec<f64> = xs.iter().map(|x| sphere(&s.phenotype(x))).collect();
+            s.tell(&xs, &f).unwrap();
+        }
+        let s: CmaState = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        s.validate().unwrap();
+        s
+    }
+
+    /// The refusal of a damaged copy of `s`, as its message.
+    fn refusal(s: &CmaState, damage: impl FnOnce(&mut CmaState)) -> String {
+        let mut d = s.clone();
+        damage(&mut d);
+        match d.validate() {
+            Err(e @ CmaError::BadState { .. }) => e.to_string(),
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_generation_beyond_the_runs_count_or_its_history_is_refused() {
+        let s = bounded_state(CovarianceModel::Full);
+        let e = refusal(&s, |d| d.generation = 1_000_000_000);
+        assert!(
+            e.contains("generation: 1000000000") && e.contains("total_generations 5"),
+            "{e}"
+        );
+        // Both counters edited: the run's histories still count 5.
+        let e = refusal(&s, |d| {
+            d.generation = 1_000_000_000;
+            d.total_generations = 1_000_000_000;
+        });
+        assert!(
+            e.contains("hist_best's 5 entries") && e.contains("2000"),
+            "{e}"
+        );
+        let e = refusal(&s, |d| {
+            d.hist_median.pop();
+        });
+        assert!(e.contains("hist_median's 4 entries"), "{e}");
+    }
+
+    #[test]
+    fn a_covariance_that_is_not_symmetric_positive_definite_is_refused() {
+        let s = bounded_state(CovarianceModel::Full);
+        let e = refusal(&s, |d| d.cov.iter_mut().for_each(|c| *c = 0.0));
+        assert!(
+            e.contains("cov: diagonal entry 0 is 0") && e.contains("> 0"),
+            "{e}"
+        );
+        let e = refusal(&s, |d| d.cov[1] += 0.1 * d.cov[0]);
+        assert!(e.contains("(1, 0)") && e.contains("symmetric"), "{e}");
+        // Positive diagonal, symmetric, but |C_01| > √(C_00·C_11).
+        let e = refusal(&s, |d| {
+            let c = 2.0 * (d.cov[0] * d.cov[5]).sqrt();
+            d.cov[1] = c;
+            d.cov[4] = c;
+        });
+        assert!(
+            e.contains("not positive definite") && e.contains("pivot 1"),
+            "{e}"
+        );
+        let e = refusal(&s, |d| d.eig_values[2] = -1.0);
+        assert!(e.contains("eig_values[2]: -1"), "{e}");
+        let e = refusal(&s, |d| d.pc[3] = f64::NAN);
+        assert!(e.contains("pc[3]: NaN"), "{e}");
+        let sep = bounded_state(CovarianceModel::Separable);
+        let e = refusal(&sep, |d| d.cov[2] = 0.0);
+        assert!(e.contains("cov: diagonal entry 2 is 0"), "{e}");
+    }
+
+    #[test]
+    fn a_mean_out_of_reach_of_the_bounds_is_refused() {
+        let s = bounded_state(CovarianceModel::Full);
+        let e = refusal(&s, |d| d.mean = vec![1e300; 4]);
+        assert!(
+            e.contains("mean[0]: 1e300") && e.contains("-1.0..=1.0"),
+            "{e}"
+        );
+        assert!(e.contains("1e6 times their width"), "{e}");
+        let e = refusal(&s, |d| d.mean[3] = f64::INFINITY);
+        assert!(e.contains("not finite"), "{e}");
+        // The genotype may drift out of the box (the transformation folds
+        // it back), as pycma's does.
+        let mut drift = s.clone();
+        drift.mean[1] = 3.5;
+        assert_eq!(drift.validate(), Ok(()));
+        let e = refusal(&s, |d| d.best.as_mut().unwrap().x[0] = 1.5);
+        assert!(
+            e.contains("best.x[0]: 1.5 is outside the bounds -1.0..=1.0"),
+            "{e}"
+        );
+        // Without bounds only finiteness is asked for.
+        let mut free = CmaState::new(&CmaConfig::new(vec![0.0; 3], 1.0)).unwrap();
+        free.mean = vec![1e300; 3];
+        assert_eq!(free.validate(), Ok(()));
     }
 
     #[test]

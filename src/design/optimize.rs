@@ -373,6 +373,33 @@ pub fn optimize<P: Problem>(
     Ok(outcome)
 }
 
+/// A checkpoint's generation count must be the one its history records
+/// (one record per generation over all runs, the last one numbered with
+/// it) and at most this run's `generations`: a state counting more would
+/// make the resumed run do nothing and report generations it never ran.
+fn check_generations(
+    s: &CmaState,
+    history: &[GenerationRecord],
+    config: &OptimizeConfig,
+) -> Result<(), OptimizeError> {
+    let bad = |reason: String| Err(CmaError::BadState { reason }.into());
+    let total = s.total_generations;
+    let last = history.last().map_or(0, |r| r.generation);
+    if history.len() as u64 != total || last != total {
+        return bad(format!(
+            "total_generations: {total} does not match the checkpoint's history ({} records, the last of generation {last})",
+            history.len()
+        ));
+    }
+    if total > config.generations as u64 {
+        return bad(format!(
+            "total_generations: {total} is more than this run's generations {}; resume with generations >= {total}",
+            config.generations
+        ));
+    }
+    Ok(())
+}
+
 fn run_cmaes<P: Problem>(
     config: &OptimizeConfig,
     problem: &P,
@@ -392,6 +419,7 @@ fn run_cmaes<P: Problem>(
                     wanted: n,
                 });
             }
+            check_generations(&s, &h, config)?;
             (s, h)
         }
         None => {
@@ -677,6 +705,72 @@ mod tests {
         .unwrap();
         assert_eq!(resumed.checkpoint, full.checkpoint);
         assert_eq!(resumed.best_weights, full.best_weights);
+    }
+
+    #[test]
+    fn resume_refuses_a_generation_count_its_history_or_run_does_not_have() {
+        let p = Quad {
+            n: 3,
+            calls: AtomicUsize::new(0),
+        };
+        let cfg = OptimizeConfig {
+            generations: 3,
+            population: Some(4),
+            ..OptimizeConfig::default()
+        };
+        let out = optimize(&cfg, &p, &mut Hooks::none(), &AtomicBool::new(false), None).unwrap();
+        let resume = |cfg: &OptimizeConfig, damage: fn(&mut Checkpoint)| {
+            let mut c = out.checkpoint.clone();
+            damage(&mut c);
+            optimize(
+                cfg,
+                &p,
+                &mut Hooks::none(),
+                &AtomicBool::new(false),
+                Some(c),
+            )
+        };
+        let reason = |r: Result<OptimizeOutcome, OptimizeError>| match r {
+            Err(OptimizeError::Cma(CmaError::BadState { reason })) => reason,
+            other => panic!("expected a refused state, got {other:?}"),
+        };
+        // The finished run resumes as it is (nothing left to do).
+        assert_eq!(resume(&cfg, |_| ()).unwrap().history, out.history);
+        let e = reason(resume(&cfg, |c| {
+            c.cma.as_mut().unwrap().generation = 1_000_000_000
+        }));
+        assert!(e.starts_with("generation: 1000000000"), "{e}");
+        let e = reason(resume(&cfg, |c| {
+            c.cma.as_mut().unwrap().total_generations = 4
+        }));
+        assert!(
+            e.contains("total_generations: 4") && e.contains("3 records"),
+            "{e}"
+        );
+        let e = reason(resume(&cfg, |c| {
+            c.history.pop();
+        }));
+        assert!(e.contains("2 records, the last of generation 2"), "{e}");
+        let fewer = OptimizeConfig {
+            generations: 2,
+            ..cfg.clone()
+        };
+        let e = reason(resume(&fewer, |_| ()));
+        assert!(
+            e.contains("total_generations: 3 is more than this run's generations 2"),
+            "{e}"
+        );
+        let e = reason(resume(&cfg, |c| {
+            c.cma
+                .as_mut()
+                .unwrap()
+                .cov
+                .iter_mut()
+                .for_each(|v| *v = 0.0)
+        }));
+        assert!(e.starts_with("cov:"), "{e}");
+        let e = reason(resume(&cfg, |c| c.cma.as_mut().unwrap().mean[0] = 1e300));
+        assert!(e.starts_with("mean[0]: 1e300"), "{e}");
     }
 
     #[test]
