@@ -645,6 +645,14 @@ impl JobDb {
         Ok(n)
     }
 
+    /// The latest lease end of any processing job, if there is one: on
+    /// start-up, every lease this node did not grant has run out by then,
+    /// unless a live worker renewed it (see `JobSystem::start`).
+    pub async fn latest_lease_until(&self) -> Result<Option<i64>, JobError> {
+        let q = "SELECT MAX(lease_until_ms) FROM anistitch_jobs WHERE status = 'processing'";
+        Ok(on_pool!(self, p => sqlx::query_scalar::<_, Option<i64>>(q).fetch_one(p).await?))
+    }
+
     /// Renew `owner`'s lease, storing `progress` when given. `None` when the
     /// lease is lost (another worker took over, or the job was deleted).
     pub async fn renew(
@@ -748,7 +756,10 @@ impl JobDb {
 
     /// Write a terminal state, with its result and artefacts, if `owner`
     /// still holds the lease. Returns false (and writes nothing) otherwise:
-    /// that is what keeps a job from completing twice.
+    /// that is what keeps a job from completing twice. The stored attempt
+    /// is cut to `max_attempts`: the run that only collects an exhausted
+    /// job's best result is claimed as one more, but it is not a run of
+    /// the job's own, and the problem counts `max_attempts` runs.
     #[allow(clippy::too_many_arguments)]
     pub async fn finish(
         &self,
@@ -761,6 +772,7 @@ impl JobDb {
         progress: Option<&Progress>,
         now_ms: i64,
         ttl_ms: i64,
+        max_attempts: u32,
     ) -> Result<bool, JobError> {
         let names: Vec<&str> = artefacts.iter().map(|a| a.name.as_str()).collect();
         let names = serde_json::to_string(&names).expect("names serialise");
@@ -770,7 +782,8 @@ impl JobDb {
         let upd = "UPDATE anistitch_jobs SET status = $3, result = $4, error = $5, artefacts = $6, \
                    progress = COALESCE($7, progress), finished_ms = $8, expires_ms = $9, \
                    lease_owner = NULL, lease_until_ms = NULL, revision = revision + 1, \
-                   completions = completions + 1 \
+                   completions = completions + 1, \
+                   attempt = CASE WHEN attempt > $10 THEN $10 ELSE attempt END \
                    WHERE id = $1 AND lease_owner = $2 AND status = 'processing'";
         let ins = "INSERT INTO anistitch_job_artefacts (job_id, name, content_type, bytes) VALUES ($1, $2, $3, $4)";
         let status = status.as_str();
@@ -780,6 +793,7 @@ impl JobDb {
             let n = sqlx::query(sqlx::AssertSqlSafe(upd))
                 .bind(id).bind(owner).bind(status).bind(result.as_deref()).bind(error.as_deref())
                 .bind(&names).bind(progress.as_deref()).bind(now_ms).bind(now_ms + ttl_ms)
+                .bind(max_attempts as i64)
                 .execute(&mut *tx).await?.rows_affected();
             if n == 0 {
                 false
@@ -799,22 +813,25 @@ impl JobDb {
     /// Fail an interrupted job that used up its attempts (or end it
     /// `canceled`, without its problem, when a cancel was requested);
     /// conditional on its lease having lapsed so a live worker is never
-    /// overruled.
+    /// overruled. The attempt is cut to `max_attempts`, as in `finish`.
     pub async fn fail_exhausted(
         &self,
         id: &str,
         problem: &JobProblem,
         now_ms: i64,
         ttl_ms: i64,
+        max_attempts: u32,
     ) -> Result<bool, JobError> {
         let q = "UPDATE anistitch_jobs SET \
                  status = CASE WHEN cancel_requested = 1 THEN 'canceled' ELSE 'failed' END, \
                  error = CASE WHEN cancel_requested = 1 THEN NULL ELSE CAST($2 AS TEXT) END, finished_ms = $3, \
                  expires_ms = $4, lease_owner = NULL, lease_until_ms = NULL, \
-                 revision = revision + 1, completions = completions + 1 \
+                 revision = revision + 1, completions = completions + 1, \
+                 attempt = CASE WHEN attempt > $5 THEN $5 ELSE attempt END \
                  WHERE id = $1 AND status = 'processing' AND lease_until_ms < $3";
         let err = serde_json::to_string(problem).expect("problem serialises");
         let n = on_pool!(self, p => sqlx::query(q).bind(id).bind(&err).bind(now_ms).bind(now_ms + ttl_ms)
+            .bind(max_attempts as i64)
             .execute(p).await?.rows_affected());
         Ok(n > 0)
     }

@@ -13,7 +13,7 @@
 //! the computations themselves.
 
 use super::model::{JobError, JobKind, Progress};
-use super::runner::{Artefact, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
+use super::runner::{Artefact, JobInput, JobRunner, RunContext, RunFailure, RunOutput, RunTotals};
 use crate::export::Format;
 use crate::maps::{DecodeLimits, FabricSize, examples};
 use crate::pipeline::{PlanError, PlanParams};
@@ -541,6 +541,7 @@ impl JobRunner for OptimizeJob {
         let report = crate::design::report::build(&problem, &config, &outcome, full)
             .map_err(RunFailure::Failed)?;
         let mut result = report.result;
+        // This run's own; the job system's totals replace it (`summarise`).
         result["run"]["elapsed_ms"] = serde_json::json!(t0.elapsed().as_millis() as u64);
         Ok(RunOutput {
             result,
@@ -554,6 +555,17 @@ impl JobRunner for OptimizeJob {
                 })
                 .collect(),
         })
+    }
+
+    /// `run.elapsed_ms` over every run, not the last (a job interrupted on
+    /// each run showed 25 ms for 95 s of work), and `run.cancelled` only
+    /// for a client's cancel: the optimizer's own flag is also raised by a
+    /// deadline or by the run that only collects an exhausted job's best.
+    fn summarise(&self, result: &mut serde_json::Value, totals: &RunTotals) {
+        if let Some(run) = result.get_mut("run").and_then(|r| r.as_object_mut()) {
+            run.insert("elapsed_ms".into(), totals.elapsed_ms.into());
+            run.insert("cancelled".into(), totals.canceled.into());
+        }
     }
 }
 

@@ -21,7 +21,9 @@ pub mod system;
 
 pub use db::{JobDb, ListFilter};
 pub use model::{JobError, JobKind, JobProblem, JobRecord, JobStatus, Progress};
-pub use runner::{Artefact, Checkpoint, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
+pub use runner::{
+    Artefact, Checkpoint, JobInput, JobRunner, RunContext, RunFailure, RunOutput, RunTotals,
+};
 pub use system::{JobSystem, JobsConfig, SubmitRequest, Submitted, now_ms};
 
 /// Open (and migrate) the job database and build the job system: the

@@ -72,6 +72,18 @@ pub struct RunContext<'a> {
     pub checkpoint: &'a (dyn Fn(Checkpoint) + Sync),
 }
 
+/// What only the job system knows of a finished job, for the kind's
+/// result summary: a run sees its own time, and a raised cancel flag,
+/// which a cancel, a deadline, a shutdown or a used-up attempt budget
+/// all raise alike.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunTotals {
+    /// Run time summed over the job's runs (the stored progress's).
+    pub elapsed_ms: u64,
+    /// A client asked for the cancel (not: the run was stopped).
+    pub canceled: bool,
+}
+
 /// Validates and runs one kind of job.
 pub trait JobRunner: Send + Sync + 'static {
     fn kind(&self) -> JobKind;
@@ -88,4 +100,8 @@ pub trait JobRunner: Send + Sync + 'static {
 
     /// Run the validated input. Called on a CPU-pool thread; blocking is fine.
     fn run(&self, input: &JobInput, ctx: RunContext<'_>) -> Result<RunOutput, RunFailure>;
+
+    /// Complete the result summary of the last run with the job's totals
+    /// before it is stored; kinds whose summary states neither leave it.
+    fn summarise(&self, _result: &mut serde_json::Value, _totals: &RunTotals) {}
 }

@@ -15,7 +15,9 @@
 
 use super::db::{Claim, JobDb, ListFilter, NewJob};
 use super::model::{JobError, JobKind, JobProblem, JobRecord, JobStatus, Progress};
-use super::runner::{Artefact, Checkpoint, JobInput, JobRunner, RunContext, RunFailure, RunOutput};
+use super::runner::{
+    Artefact, Checkpoint, JobInput, JobRunner, RunContext, RunFailure, RunOutput, RunTotals,
+};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -459,6 +461,8 @@ impl JobSystem {
     pub fn start(&self) -> tokio::task::JoinHandle<()> {
         let sys = self.clone();
         let sweeper = self.clone();
+        let restarted = self.clone();
+        tokio::spawn(async move { restarted.rescue_after_start().await });
         tokio::spawn(async move {
             let shutdown = sweeper.inner.shutdown.clone();
             loop {
@@ -481,6 +485,41 @@ impl JobSystem {
         tokio::spawn(async move { super::queue::run_workers(sys).await })
     }
 
+    /// The first rescue, due as soon as every lease granted before this
+    /// node started has run out. A server killed (`kill -9`) and restarted
+    /// alone gets no re-delivery of its jobs from apalis, and they waited
+    /// for the next sweep with their progress frozen (85 s); a job whose
+    /// worker is alive elsewhere has its lease renewed by then and is left
+    /// to it. A task that apalis delivers as well is a harmless duplicate.
+    async fn rescue_after_start(&self) {
+        let cfg = &self.inner.config;
+        let shutdown = self.inner.shutdown.clone();
+        let until = match self.inner.db.latest_lease_until().await {
+            Ok(Some(until)) => until,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::warn!(error = %e, "stranded-job rescue failed");
+                return;
+            }
+        };
+        // A live worker renews every `lease / 5`: one late by as much is
+        // still alive, and its job is not taken from it.
+        let grace = ms(cfg.lease / 5);
+        let wait = (until - now_ms()).clamp(0, ms(cfg.lease)) + grace + 50;
+        tokio::select! {
+            _ = shutdown.cancelled() => return,
+            _ = tokio::time::sleep(Duration::from_millis(wait as u64)) => {}
+        }
+        let now = now_ms();
+        match self.rescue_lapsed_before(now - grace, now).await {
+            Ok(n) if n > 0 => {
+                tracing::warn!(jobs = n, "jobs of a dead worker re-enqueued at start-up")
+            }
+            Ok(_) => {}
+            Err(e) => tracing::warn!(error = %e, "stranded-job rescue failed"),
+        }
+    }
+
     /// Re-enqueue processing jobs whose lease lapsed long ago: long past
     /// the 4–6 s in which apalis re-delivers a dead worker's job, so their
     /// queue task is gone and nothing else would ever run or end them.
@@ -488,10 +527,17 @@ impl JobSystem {
         let cfg = &self.inner.config;
         let now = now_ms();
         let stranded = ms(cfg.lease * 5 + cfg.heartbeat * 5);
+        self.rescue_lapsed_before(now - stranded, now).await
+    }
+
+    /// Give every processing job whose lease ended before `before_ms` a
+    /// fresh queue task.
+    async fn rescue_lapsed_before(&self, before_ms: i64, now: i64) -> Result<u64, JobError> {
+        let cfg = &self.inner.config;
         self.inner
             .db
             .rescue_stranded(
-                now - stranded,
+                before_ms,
                 now,
                 &cfg.queue,
                 |id| serde_json::to_vec(id).expect("a string serialises"),
@@ -546,7 +592,7 @@ impl JobSystem {
                     );
                     self.inner
                         .db
-                        .fail_exhausted(id, &p, now, ms(cfg.ttl))
+                        .fail_exhausted(id, &p, now, ms(cfg.ttl), cfg.max_attempts)
                         .await?;
                     return Ok(());
                 }
@@ -610,6 +656,7 @@ impl JobSystem {
             let cancel = cancel.clone();
             let latest = latest.clone();
             let lost = lost.clone();
+            let runner = runner.clone();
             self.inner.pool.spawn(move || {
                 let progress = |mut p: Progress| {
                     p.elapsed_ms += base_elapsed;
@@ -733,7 +780,7 @@ impl JobSystem {
                 None => Stop::LostLease,
             };
         }
-        let (_, progress) = with_run_time();
+        let (ran_ms, progress) = with_run_time();
         let outcome = match outcome {
             Ok(Ok(r)) => r,
             Ok(Err(panic)) => {
@@ -825,7 +872,20 @@ impl JobSystem {
                 Some(JobProblem::new("run_failed", "Job failed", 422, msg)),
             ),
         };
-        let RunOutput { result, artefacts } = output.unwrap_or_default();
+        let RunOutput {
+            mut result,
+            artefacts,
+        } = output.unwrap_or_default();
+        // The summary states the job's history, not only this run's: the
+        // time of every run, and whether a client canceled it (the run's
+        // cancel flag is raised by every kind of stop).
+        let totals = RunTotals {
+            elapsed_ms: progress.as_ref().map_or(ran_ms, |p| p.elapsed_ms),
+            canceled: status == JobStatus::Canceled,
+        };
+        if !result.is_null() {
+            runner.summarise(&mut result, &totals);
+        }
         let result = (!result.is_null()).then_some(result);
         let artefacts: Vec<Artefact> = artefacts;
         let written = db
@@ -839,6 +899,7 @@ impl JobSystem {
                 progress.as_ref(),
                 now_ms(),
                 ms(cfg.ttl),
+                cfg.max_attempts,
             )
             .await?;
         if written {

@@ -103,6 +103,7 @@ fn cancel_stops_a_running_job_within_two_seconds_and_keeps_its_best() {
     let s = state_of(&done);
     assert!(s.history.len() >= 3 && s.history.len() < 10_000, "{s:?}");
     assert_eq!(done.artefacts, vec!["history.json".to_string()]);
+    assert_eq!(run_of(&done), (elapsed_of(&done), true), "{done:#?}");
     // Idempotent: cancelling again changes nothing.
     let again = node.block_on(node.sys.cancel(&job.id)).unwrap();
     assert_eq!(again.status, JobStatus::Canceled);
@@ -231,6 +232,8 @@ fn a_job_past_its_deadline_fails_with_the_reason_and_keeps_its_best() {
         err.detail
     );
     assert!(!state_of(&done).history.is_empty());
+    // Stopped by its deadline, not canceled by a client.
+    assert_eq!(run_of(&done), (elapsed_of(&done), false), "{done:#?}");
 }
 
 #[test]
@@ -358,7 +361,21 @@ fn a_job_interrupted_on_every_attempt_fails_keeping_its_best() {
     let e = done.error.as_ref().unwrap();
     assert_eq!(e.code, "interrupted", "{e:?}");
     assert!(e.detail.contains("kept"), "{e:?}");
+    // Its history as the problem tells it: two runs, the limit; the
+    // collecting run is not an attempt of its own.
+    assert!(e.detail.contains("each of its 2 runs"), "{e:?}");
+    assert_eq!(done.attempt, 2, "{done:#?}");
+    // Never canceled, and the time of every run (each generation 50 ms),
+    // not only the collecting run's few milliseconds.
+    let (elapsed, cancelled) = run_of(&done);
+    assert!(!cancelled, "{done:#?}");
+    assert_eq!(elapsed, elapsed_of(&done), "{done:#?}");
     let s = state_of(&done);
+    assert!(
+        elapsed >= 50 * s.history.len() as u64,
+        "run.elapsed_ms {elapsed} for {} generations of 50 ms",
+        s.history.len()
+    );
     assert!(
         s.history.len() >= 6 && s.history.len() < 10_000,
         "the best of the last checkpoint, not a third run: {s:?}"
@@ -510,6 +527,68 @@ fn a_processing_job_without_a_queue_task_is_rescued() {
     assert_eq!(done.attempt, 2, "{done:#?}");
 }
 
+/// A node killed mid-job and restarted alone on the same database, with
+/// no re-delivery from apalis (as a `kill -9`ed server restarted alone
+/// gets none): the job is taken over as soon as its lease has run out,
+/// not at the next minute's sweep, and finishes from its checkpoint.
+fn restart_alone_takes_the_job_over_when_its_lease_ends(url: &str, queue_table: &str) {
+    let mut a = Node::start(url, fast_config(), true);
+    let job = a.submit(30, 100);
+    a.wait(&job.id, T, |j| {
+        j.progress.as_ref().is_some_and(|p| p.generation >= 5)
+    });
+    a.kill();
+    let t_kill = Instant::now();
+    let queue = Node::start(url, fast_config(), false);
+    let url_owned = url.to_string();
+    let table = queue_table.to_string();
+    queue.block_on(async move {
+        let db = anistitch::jobs::JobDb::connect(&url_owned).await.unwrap();
+        let q = format!("DELETE FROM {table}");
+        match db {
+            anistitch::jobs::JobDb::Sqlite(p) => {
+                sqlx::query(sqlx::AssertSqlSafe(q))
+                    .execute(&p)
+                    .await
+                    .unwrap();
+            }
+            anistitch::jobs::JobDb::Postgres(p) => {
+                sqlx::query(sqlx::AssertSqlSafe(q))
+                    .execute(&p)
+                    .await
+                    .unwrap();
+            }
+        }
+    });
+    drop(queue);
+    // The default sweep interval (60 s): the bound below is well under it.
+    assert_eq!(fast_config().sweep_interval, Duration::from_secs(60));
+    let b = Node::start(url, fast_config(), true);
+    let taken = b.wait(&job.id, Duration::from_secs(20), |j| j.attempt >= 2);
+    let took = t_kill.elapsed();
+    assert!(took < Duration::from_secs(8), "taken over after {took:?}");
+    assert_eq!(taken.status, JobStatus::Processing, "{taken:#?}");
+    let done = b.wait_terminal(&job.id, T);
+    assert_eq!(done.status, JobStatus::Succeeded, "{done:#?}");
+    assert_eq!(done.attempt, 2, "{done:#?}");
+    assert_eq!(done.completions, 1);
+    let s = state_of(&done);
+    assert_eq!(s.history, (1..=30).collect::<Vec<u64>>(), "continuous");
+    assert!(s.starts.len() == 2 && s.starts[1] >= 4, "{s:?}");
+}
+
+#[test]
+fn sqlite_restart_alone_takes_the_job_over_when_its_lease_ends() {
+    let dir = scratch();
+    restart_alone_takes_the_job_over_when_its_lease_ends(&sqlite_url(dir.path()), "Jobs");
+}
+
+#[test]
+fn postgres_restart_alone_takes_the_job_over_when_its_lease_ends() {
+    let db = PgDatabase::new();
+    restart_alone_takes_the_job_over_when_its_lease_ends(&db.url, "apalis.jobs");
+}
+
 /// Cancel a running job, then its worker dies before it saw the cancel:
 /// the job ends `canceled` (not failed/interrupted), with the best result
 /// of its last checkpoint kept.
@@ -530,6 +609,16 @@ fn cancel_then_crash(url: &str) {
     let s = state_of(&done);
     assert!(s.history.len() >= 5, "best so far kept: {s:?}");
     assert_eq!(done.artefacts, vec!["history.json".to_string()]);
+    // Canceled, and the time of both runs: the first computed every
+    // generation (50 ms each), the collecting one none.
+    let (elapsed, cancelled) = run_of(&done);
+    assert!(cancelled, "{done:#?}");
+    assert_eq!(elapsed, elapsed_of(&done), "{done:#?}");
+    assert!(
+        elapsed >= 50 * s.history.len() as u64,
+        "run.elapsed_ms {elapsed} for {} generations of 50 ms",
+        s.history.len()
+    );
 }
 
 #[test]

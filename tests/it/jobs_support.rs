@@ -7,7 +7,7 @@
 
 use anistitch::jobs::{
     Artefact, Checkpoint, JobDb, JobError, JobInput, JobKind, JobRecord, JobRunner, JobSystem,
-    JobsConfig, Progress, RunContext, RunFailure, RunOutput, SubmitRequest,
+    JobsConfig, Progress, RunContext, RunFailure, RunOutput, RunTotals, SubmitRequest,
 };
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -99,14 +99,26 @@ impl JobRunner for CountRunner {
             return Err(RunFailure::Stopped);
         }
         let history = serde_json::to_vec(&state).unwrap();
+        // As the optimize kind's summary: what this run alone knows, which
+        // `summarise` replaces with the job's totals.
+        let mut result = serde_json::to_value(&state).unwrap();
+        result["run"] = serde_json::json!({
+            "elapsed_ms": t0.elapsed().as_millis() as u64,
+            "cancelled": ctx.cancel.load(Ordering::Relaxed),
+        });
         Ok(RunOutput {
-            result: serde_json::to_value(&state).unwrap(),
+            result,
             artefacts: vec![Artefact {
                 name: "history.json".into(),
                 content_type: "application/json".into(),
                 bytes: history,
             }],
         })
+    }
+
+    fn summarise(&self, result: &mut serde_json::Value, totals: &RunTotals) {
+        result["run"]["elapsed_ms"] = totals.elapsed_ms.into();
+        result["run"]["cancelled"] = totals.canceled.into();
     }
 }
 
@@ -317,4 +329,19 @@ pub fn sqlite_url(dir: &std::path::Path) -> String {
 /// The counting state stored as a finished job's result.
 pub fn state_of(job: &JobRecord) -> CountState {
     serde_json::from_value(job.result.clone().expect("result")).expect("count state")
+}
+
+/// The `run` summary of a finished counting job: (elapsed_ms, cancelled),
+/// as the job system completed it.
+pub fn run_of(job: &JobRecord) -> (u64, bool) {
+    let run = &job.result.as_ref().expect("result")["run"];
+    (
+        run["elapsed_ms"].as_u64().expect("run.elapsed_ms"),
+        run["cancelled"].as_bool().expect("run.cancelled"),
+    )
+}
+
+/// The run time of a job's stored progress.
+pub fn elapsed_of(job: &JobRecord) -> u64 {
+    job.progress.as_ref().map_or(0, |p| p.elapsed_ms)
 }
