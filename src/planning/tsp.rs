@@ -325,6 +325,26 @@ fn jump_price(cost: &CostModel, jump_len: f64) -> f64 {
 const JUMP_COST: f64 = 4.0;
 const JUMP_COST_PER_MM: f64 = 0.01;
 
+impl<'a> Local<'a> {
+    /// The search's view of a tour on `pts`: edges longer than `jump_len`
+    /// are jumps, priced by [`jump_price`].
+    fn new(
+        pts: &'a [[f64; 2]],
+        cost: &'a CostModel,
+        boundaries: &'a Boundaries,
+        jump_len: f64,
+    ) -> Local<'a> {
+        Local {
+            pts,
+            cost,
+            boundaries,
+            jump_len,
+            jump_cost: jump_price(cost, jump_len),
+            memo: NodeMemo::new(),
+        }
+    }
+}
+
 impl Local<'_> {
     fn penalty(&self, a: usize, b: usize) -> f64 {
         if !self.boundaries.is_empty() && self.boundaries.blocks(self.pts[a], self.pts[b]) {
@@ -776,14 +796,7 @@ pub fn plan_tsp(inp: &TspInput, cancel: &AtomicBool) -> Result<TspOutput, Planni
     };
     let all: Vec<usize> = (0..n).collect();
     let mut tour = Tour::new(&all, n);
-    let lc = Local {
-        pts: &lpts,
-        cost: &lcost,
-        boundaries: inp.boundaries,
-        jump_len: inp.sew_within,
-        jump_cost: jump_price(&lcost, inp.sew_within),
-        memo: NodeMemo::new(),
-    };
+    let lc = Local::new(&lpts, &lcost, inp.boundaries, inp.sew_within);
     let greedy_cost = if n >= 3 { lc.total(&tour) } else { 0.0 };
     let metric = inp.cost.kind == CostKind::Length;
     let mut work = Work::new(n);
@@ -883,14 +896,8 @@ mod tests {
         for (kind, om) in [(CostKind::Length, 0.0), (CostKind::Thesis, 0.4)] {
             let cm = model(kind, n, om);
             // Edges beyond 5 mm are jumps: the deltas must price them too.
-            let lc = Local {
-                pts: &pts,
-                cost: &cm,
-                boundaries: &Boundaries::default(),
-                jump_len: 5.0,
-                jump_cost: jump_price(&cm, 5.0),
-                memo: NodeMemo::new(),
-            };
+            let none = Boundaries::default();
+            let lc = Local::new(&pts, &cm, &none, 5.0);
             let order: Vec<usize> = (0..n).collect();
             let mut tour = Tour::new(&order, n);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
@@ -1125,14 +1132,7 @@ mod tests {
         let pts = random(n, 7, 40.0);
         let none = Boundaries::default();
         let cm = model(CostKind::Thesis, n, 0.4);
-        let lc = Local {
-            pts: &pts,
-            cost: &cm,
-            boundaries: &none,
-            jump_len: 12.1,
-            jump_cost: jump_price(&cm, 12.1),
-            memo: NodeMemo::new(),
-        };
+        let lc = Local::new(&pts, &cm, &none, 12.1);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let triples: Vec<[usize; 3]> = (0..4 << MEMO_BITS)
             .map(|_| std::array::from_fn(|_| rng.random_range(0..n)))
@@ -1155,14 +1155,7 @@ mod tests {
         let near = near_lists(&pts, &grid, 10, 20.0, &none);
         for (kind, om) in [(CostKind::Length, 0.0), (CostKind::Thesis, 0.4)] {
             let cm = model(kind, n, om);
-            let lc = Local {
-                pts: &pts,
-                cost: &cm,
-                boundaries: &none,
-                jump_len: 12.1,
-                jump_cost: jump_price(&cm, 12.1),
-                memo: NodeMemo::new(),
-            };
+            let lc = Local::new(&pts, &cm, &none, 12.1);
             // A random start, far from any local optimum.
             let mut order: Vec<usize> = (0..n).collect();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
