@@ -87,9 +87,7 @@ struct YAxis {
 /// exact up to 10^22, and one division or product rounds once), so that
 /// a tick prints as "26.5", not "26.500000000000004".
 fn decimal(int: i64, exp: i32) -> f64 {
-    if exp >= 0 {
-        int as f64 * 10f64.powi(exp)
-    } else if exp >= -22 {
+    if (-22..0).contains(&exp) {
         int as f64 / 10f64.powi(-exp)
     } else {
         int as f64 * 10f64.powi(exp)

@@ -540,9 +540,9 @@ impl JobRunner for OptimizeJob {
         let full = !ctx.cancel.load(std::sync::atomic::Ordering::Relaxed);
         let report = crate::design::report::build(&problem, &config, &outcome, full)
             .map_err(RunFailure::Failed)?;
-        let mut result = report.result;
-        // This run's own; the job system's totals replace it (`summarise`).
-        result["run"]["elapsed_ms"] = serde_json::json!(t0.elapsed().as_millis() as u64);
+        // `run.elapsed_ms` and `run.cancelled` are the job's, over all its
+        // runs: the job system sets them (`summarise`).
+        let result = report.result;
         Ok(RunOutput {
             result,
             artefacts: report
